@@ -13,15 +13,16 @@ import argparse
 import time
 from pathlib import Path
 
-from controllers.loop import run as core_run
-from cosim import systems
+from cosim.engines.core_loop import run as core_run
+from cosim import registry
+from cosim import scenario
 from cosim.build import build_all
 from cosim.run import simulate
 from cosim.ssp import pack, read_system
 
 
 def core_loop(controller: str, repeat: int) -> tuple[float, int]:
-    scen = systems.scenario(controller, "constant")
+    scen = scenario.scenario(controller, "constant")
     best, steps = float("inf"), 0
     for _ in range(repeat):
         t0 = time.perf_counter()
@@ -57,11 +58,11 @@ def main(argv=None) -> None:
           f"{'ratio':>6} | {'incl. init':>10}")
     print(f"{'':>10} {'':>6} | {'us/step':>10} {'s/sim s':>11} | {'us/step':>10} {'s/sim s':>9} {'x RT':>9} | "
           f"{'':>6} | {'s':>10}")
-    for controller in systems.CONTROLLER_FMUS:
+    for controller in registry.CONTROLLERS:
         core, steps = core_loop(controller, args.repeat)
         fmu, total, fsteps = fmu_master(controller, args.repeat)
-        sim = fsteps * systems.STEP
-        print(f"{controller:>10} {fsteps:>6} | {core / steps * 1e6:10.1f} {core / (steps * systems.STEP):11.4f} | "
+        sim = fsteps * scenario.STEP
+        print(f"{controller:>10} {fsteps:>6} | {core / steps * 1e6:10.1f} {core / (steps * scenario.STEP):11.4f} | "
               f"{fmu / fsteps * 1e6:10.1f} {fmu / sim:9.4f} {sim / fmu:9.1f} | {fmu / fsteps / (core / steps):6.2f} | "
               f"{total:10.3f}")
     if args.profile:

@@ -1,6 +1,6 @@
 """Accuracy and cost of the rig's integrator against a tight reference (the evidence for its choice).
 
-Open loop, 1 ms communication step: the brake-torque profile of ``plant.reference.open_loop_profile``
+Open loop, 1 ms communication step: the brake-torque profile of ``cosim.engines.integration.open_loop_profile``
 (ramp to 2.5 N.m over 1 s with the wheel rolling, then 9.03 N.m that locks the wheel, to standstill).
 For several values of ``rate_step`` (rate x substep allowed), prints the largest relative error in
 w1, w2 and distance while the wheel rolls, the largest absolute error over the whole run, the mean
@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from plant.reference import integrate, open_loop_profile
+from cosim.engines.integration import integrate, open_loop_profile
 from plant.rig import Rig
 
 

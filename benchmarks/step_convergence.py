@@ -4,7 +4,7 @@ For each of the eight systems and each communication step h (0.5, 1, 2, 5 ms; th
 set to h), the paper's scenario without measurement noise (plant.noise_power = 0) is run
 
 * through the FMUs with the abs-cosim master (``cosim.run.simulate``), Gauss-Seidel and Jacobi, and
-* as the monolithic truth (``cosim.truth.simulate``: the plant core integrated by solve_ivp, DOP853,
+* as the monolithic truth (``cosim.engines.truth.simulate``: the plant core integrated by solve_ivp, DOP853,
   rtol 1e-10, atol 1e-12, the reference and controller sampled every h with zero-order hold),
 
 and compared on the samples both runs have until the first standstill: RMS and largest difference of
@@ -31,7 +31,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from cosim import systems, truth  # noqa: E402
+from cosim import scenario  # noqa: E402
+from cosim import registry
+
+from cosim.engines import truth  # noqa: E402
 from cosim.run import simulate  # noqa: E402
 from cosim.ssp import read_system  # noqa: E402
 
@@ -54,16 +57,16 @@ def run(names, steps_ms, fmu_dir=None, progress=print):
     out = []
     finest = min(steps_ms)
     for name in names:
-        controller, reference = systems.SYSTEMS[name]
-        scenario = systems.scenario(controller, reference)
-        plant = {**scenario["plant"], "noise_power": 0.0}
-        ctrl = {k: v for k, v in scenario["controller"].items() if k != "Ts"}
+        controller, reference = registry.SYSTEMS[name]
+        values = scenario.scenario(controller, reference)
+        plant = {**values["plant"], "noise_power": 0.0}
+        ctrl = {k: v for k, v in values["controller"].items() if k != "Ts"}
         system = read_system(ROOT / "ssp" / name, fmu_dir=fmu_dir)
         truths = {}
         for h_ms in sorted(steps_ms):
             h = h_ms * 1e-3
             t0 = time.perf_counter()
-            truths[h_ms] = truth.simulate(controller, reference, h, plant, ctrl, scenario["reference"])
+            truths[h_ms] = truth.simulate(controller, reference, h, plant, ctrl, values["reference"])
             t_truth = time.perf_counter() - t0
             ratio = round(h_ms / finest)
             sampling = truth.compare(subsample(truths[finest], ratio), truths[h_ms]) if h_ms != finest else None
@@ -118,7 +121,7 @@ def markdown(rows, wall) -> str:
     lines = ["# Co-simulation against the monolithic truth", "",
              "The paper's scenario without measurement noise, every system through its FMUs (abs-cosim master, "
              "GS = Gauss-Seidel, J = Jacobi) at the communication step h with the controller's Ts = h, against "
-             "the truth at the same h (`cosim.truth`: the plant core by solve_ivp, DOP853, rtol 1e-10, atol "
+             "the truth at the same h (`cosim.engines.truth`: the plant core by solve_ivp, DOP853, rtol 1e-10, atol "
              "1e-12, the reference and the controller sampled every h with zero-order hold). Differences over "
              "the samples both runs have until standstill. Produced by `python benchmarks/step_convergence.py` "
              f"in {wall:.0f} s.", "",
@@ -147,7 +150,7 @@ def markdown(rows, wall) -> str:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--steps", type=float, nargs="+", default=[0.5, 1.0, 2.0, 5.0], help="steps [ms]")
-    ap.add_argument("--systems", nargs="+", default=list(systems.SYSTEMS), choices=list(systems.SYSTEMS))
+    ap.add_argument("--systems", nargs="+", default=list(registry.SYSTEMS), choices=list(registry.SYSTEMS))
     ap.add_argument("--fmus", default=None, help="folder of the built FMUs (default build/fmus)")
     ap.add_argument("--out", default=str(ROOT / "build"), help="folder for the CSV and markdown (default build/)")
     args = ap.parse_args(argv)

@@ -1,11 +1,10 @@
 """Wheel-slip controllers of Oniz, Kayacan, Kaynak 2009 (PID, GPID, SMC, GSMC), the GM(1,1) gray
-predictor, the reference slip and a plain-Python closed loop (no FMI).
+predictor and the reference slip: plain Python, what the controller FMUs run.
 
 See :mod:`controllers.base` for the evaluate/commit interface shared by all four controllers.
 """
 from .base import INPUTS, OUTPUTS, Controller
 from .gray import GrayPredictor, gm11_fit, gm11_predict, positive_shift
-from .loop import ALGORITHMS, CONTROLLERS, make_controller, record_dtype, run
 from .parameters import (CONTROLLER_PARAMETERS, GPID_PARAMETERS, GSMC_PARAMETERS, PID_PARAMETERS,
                          REFERENCE_PARAMETERS, SMC_PARAMETERS)
 from .pid import PID, GrayPID
@@ -14,6 +13,6 @@ from .smc import SMC, GraySMC, NominalModel
 from .switch import LowSpeedSwitch
 
 __all__ = ["INPUTS", "OUTPUTS", "Controller", "GrayPredictor", "gm11_fit", "gm11_predict", "positive_shift",
-           "ALGORITHMS", "CONTROLLERS", "make_controller", "record_dtype", "run", "CONTROLLER_PARAMETERS",
+           "CONTROLLER_PARAMETERS",
            "GPID_PARAMETERS", "GSMC_PARAMETERS", "PID_PARAMETERS", "REFERENCE_PARAMETERS", "SMC_PARAMETERS",
            "PID", "GrayPID", "Reference", "SMC", "GraySMC", "NominalModel", "LowSpeedSwitch"]

@@ -25,7 +25,7 @@ __all__ = ["COMMON", "GRAY", "PID", "SMC", "NOMINAL", "PID_PARAMETERS", "GPID_PA
            "table", "defaults", "resolve", "V_MIN", "FORCE_ERROR_BOUND"]
 
 #: Default of the low-speed switch [m/s]: the ABS is switched off below it. Chosen from closed-loop
-#: measurements (``controllers.loop``, all four controllers, Jacobi and Gauss-Seidel, constant and
+#: measurements (``cosim.engines.core_loop``, all four controllers, Jacobi and Gauss-Seidel, constant and
 #: velocity-dependent reference): see the module docstring of :mod:`controllers.switch`.
 V_MIN = 3.0
 

@@ -9,7 +9,7 @@ and full braking.
 Default ``v_min`` = 3 m/s (:data:`controllers.parameters.V_MIN`); the paper gives no number. Why:
 the loop gain of the slip dynamics grows like 1 / V (d(dlambda/dt)/dTB = r1 (1 - A c) / (omega2 r2 J1),
 A c from (5) and (19)) and the open-loop slip time constant J1 V / (r1^2 Fn dmu/dlambda) falls to
-the 1 ms sample time near 1-2 m/s. Measured with :func:`controllers.loop.run` with ``v_min = 0``
+the 1 ms sample time near 1-2 m/s. Measured with :func:`cosim.engines.core_loop.run` with ``v_min = 0``
 (ABS never off), 70 km/h, no noise, Jacobi and Gauss-Seidel, constant 0.2 and velocity-dependent
 reference: the highest speed below 10 m/s at which |lambda - lambda_R| exceeds 0.03 is
 

@@ -121,7 +121,7 @@ class _Progress:
 
 def _prepare(system: str | None, controller: str | None, reference: str | None, quiet: bool = True):
     """The SystemDescription to run: a named system (built and packed if needed) or a path."""
-    from cosim import systems
+    from cosim import registry
     from cosim.build import build_all
     from cosim.ssp import SspError, read_system
 
@@ -133,17 +133,17 @@ def _prepare(system: str | None, controller: str | None, reference: str | None, 
             return read_system(system)
         except SspError as error:
             raise UsageError(str(error)) from None
-    name = system or systems.DEFAULT_SYSTEM
+    name = system or registry.DEFAULT_SYSTEM
     if system is None or controller or reference:
-        c0, r0 = systems.SYSTEMS[systems.DEFAULT_SYSTEM] if system is None else systems.resolve_system(name)
+        c0, r0 = registry.SYSTEMS[registry.DEFAULT_SYSTEM] if system is None else registry.system(name)
         c, r = controller or c0, reference or r0
-        if c not in systems.CONTROLLER_FMUS:
-            raise UsageError(f"unknown controller {c!r}; choose one of {', '.join(systems.CONTROLLER_FMUS)}")
-        if r not in systems.REFERENCES:
-            raise UsageError(f"unknown reference {r!r}; choose one of {', '.join(systems.REFERENCES)}")
+        if c not in registry.CONTROLLERS:
+            raise UsageError(f"unknown controller {c!r}; choose one of {', '.join(registry.CONTROLLERS)}")
+        if r not in registry.REFERENCES:
+            raise UsageError(f"unknown reference {r!r}; choose one of {', '.join(registry.REFERENCES)}")
         name = f"{c}-{r}"
-    if name not in systems.SYSTEMS:
-        raise UsageError(f"unknown system {name!r}; known: {', '.join(systems.SYSTEMS)} (or a .ssp/.ssd path)")
+    if name not in registry.SYSTEMS:
+        raise UsageError(f"unknown system {name!r}; known: {', '.join(registry.SYSTEMS)} (or a .ssp/.ssd path)")
     progress = None if quiet else print
     build_all(progress=progress)
     from cosim.ssp import pack
@@ -153,13 +153,13 @@ def _prepare(system: str | None, controller: str | None, reference: str | None, 
 
 # -- commands -----------------------------------------------------------------------------------
 def cmd_build(args) -> int:
-    from cosim import systems
+    from cosim import registry
     from cosim.build import build_all
     from cosim.ssp import pack
 
     build_all(Path(args.out), args.names or None, force=args.force, progress=print)
     if not args.names:
-        for name in systems.SYSTEMS:
+        for name in registry.SYSTEMS:
             path, built = pack(name, Path(args.out).parent / "ssp", fmu_dir=Path(args.out))
             print(f"{'packed' if built else 'up to date'}: {path}")
     return 0
@@ -302,7 +302,7 @@ def _check_wiring(system, path) -> list[str]:
 def _validate_engine(args) -> int:
     """Run each system in libcosim and in our Jacobi master; problems = signals that differ + errors."""
     try:
-        from cosim import libcosim
+        from cosim.engines import libcosim
     except ImportError as error:
         raise UsageError(f"--engine libcosim needs libcosimpy (pip install 'abs-cosim[test]'): {error}") from None
     if not args.paths:
@@ -324,14 +324,13 @@ def _validate_engine(args) -> int:
 
 
 def cmd_validate(args) -> int:
-    from cosim.build import DEFAULT_OUT
-    from cosim.ssp import SSP_SOURCES
+    from cosim.paths import FMU_DIR, SSP_SOURCES
 
     if args.engine == "libcosim":
         return _validate_engine(args)
     paths = [Path(p) for p in args.paths]
     if not paths:
-        paths = sorted(Path(DEFAULT_OUT).glob("*.fmu")) + sorted(p.parent for p in SSP_SOURCES.glob("*/SystemStructure.ssd"))
+        paths = sorted(Path(FMU_DIR).glob("*.fmu")) + sorted(p.parent for p in SSP_SOURCES.glob("*/SystemStructure.ssd"))
         if not paths:
             raise UsageError("nothing to validate: run 'abs-cosim build' first or name the files")
     problems = []

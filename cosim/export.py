@@ -39,7 +39,7 @@ Gauss-Seidel: torque 5e-5 .. 1.6 N.m, distance up to 1.6 mm; identical stop time
 also built in ``enter_initialization_mode`` the container and Gauss-Seidel agree bit for bit on every
 signal of all 8 systems (measured 0.0). Outputs that at t_0 depend on the brake torque the plant was
 initialized with (``normal_force``, ``brake_torque_applied``) still differ at t_0 only: the container's
-plant leaves initialization with the controller's u_0, the master's with 0 (as ``controllers.loop``).
+plant leaves initialization with the controller's u_0, the master's with 0 (as ``cosim.engines.core_loop``).
 
 The container has no stop condition (our master stops when ``plant.stopped`` becomes true): simulate
 it to a stop time (the default experiment stops at ``stop_time`` = 2.6 s; every system of the paper's

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from typing import Any, Callable, Mapping
 
-from . import systems
+from . import scenario
 from .master import Master, Result
 from .slave import FmuSlave
 from .ssp import SystemDescription
@@ -37,7 +37,7 @@ def _check_values(slaves: Mapping[str, FmuSlave], values: Mapping[str, Mapping[s
 def simulate(system: SystemDescription, algorithm: str = "jacobi",
              parameters: Mapping[str, Mapping[str, Any]] | None = None, stop_time: float | None = None,
              step: float | None = None, progress: Callable[[float], None] | None = None,
-             stop_when: tuple[str, str] | None = systems.STOP_WHEN) -> Result:
+             stop_when: tuple[str, str] | None = scenario.STOP_WHEN) -> Result:
     """Co-simulate ``system`` with its parameter sets plus ``parameters`` (component -> values).
 
     Stops when ``stop_when`` (default: the car at rest) becomes true, or at ``stop_time``.

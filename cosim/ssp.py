@@ -24,8 +24,9 @@ from pathlib import Path
 from typing import Any
 from xml.etree import ElementTree as ET
 
-from . import systems
+from . import registry, scenario
 from .master import Connection
+from .paths import FMU_DIR, SSP_SOURCES
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -36,9 +37,6 @@ NS = {
 for _prefix, _uri in NS.items():
     ET.register_namespace(_prefix, _uri)
 
-ROOT = Path(__file__).resolve().parent.parent
-SSP_SOURCES = ROOT / "ssp"
-FMU_DIR = Path("build") / "fmus"
 OSP_ANNOTATION = "com.opensimulationplatform"
 
 
@@ -102,9 +100,9 @@ def write_system(name: str, folder: Path, fmu_dir: Path = FMU_DIR) -> Path:
 
     from plant.units import UNITS
 
-    controller, reference = systems.resolve_system(name)
-    models = systems.components(controller)
-    scenario = systems.scenario(controller, reference)
+    controller, reference = registry.system(name)
+    models = scenario.components(controller)
+    values = scenario.scenario(controller, reference)
     root = ET.Element(_q("ssd", "SystemStructureDescription"), version="1.0", name=name)
     system = ET.SubElement(root, _q("ssd", "System"), name=name, description=(
         f"ABS slip control on the Inteco rig: {controller.upper()} controller, {reference} reference slip "
@@ -118,9 +116,9 @@ def write_system(name: str, folder: Path, fmu_dir: Path = FMU_DIR) -> Path:
         used_units |= _connectors(node, md)
         bindings = ET.SubElement(node, _q("ssd", "ParameterBindings"))
         ET.SubElement(bindings, _q("ssd", "ParameterBinding"), source=f"resources/{component}.ssv")
-        _write_xml(_ssv(f"{name} {component}", scenario[component], md), folder / "resources" / f"{component}.ssv")
+        _write_xml(_ssv(f"{name} {component}", values[component], md), folder / "resources" / f"{component}.ssv")
     conns = ET.SubElement(system, _q("ssd", "Connections"))
-    for c in systems.CONNECTIONS:
+    for c in scenario.CONNECTIONS:
         ET.SubElement(conns, _q("ssd", "Connection"), startElement=c.source, startConnector=c.output,
                       endElement=c.target, endConnector=c.input)
     units = ET.SubElement(root, _q("ssd", "Units"))
@@ -129,19 +127,19 @@ def write_system(name: str, folder: Path, fmu_dir: Path = FMU_DIR) -> Path:
         base = {k: (_number(x) if k == "factor" else str(int(x))) for k, x in UNITS[unit].items()}
         ET.SubElement(u, _q("ssc", "BaseUnit"), base)
     experiment = ET.SubElement(root, _q("ssd", "DefaultExperiment"), startTime="0.0",
-                               stopTime=_number(systems.STOP_TIME))
+                               stopTime=_number(scenario.STOP_TIME))
     annotations = ET.SubElement(experiment, _q("ssd", "Annotations"))
     annotation = ET.SubElement(annotations, _q("ssc", "Annotation"), type=OSP_ANNOTATION)
     algorithm = ET.SubElement(annotation, _q("osp", "Algorithm"))
-    ET.SubElement(algorithm, _q("osp", "FixedStepAlgorithm"), baseStepSize=_number(systems.STEP))
+    ET.SubElement(algorithm, _q("osp", "FixedStepAlgorithm"), baseStepSize=_number(scenario.STEP))
     ssd = folder / "SystemStructure.ssd"
     _write_xml(root, ssd)
     return ssd
 
 
 def write_all(out: Path = SSP_SOURCES, fmu_dir: Path = FMU_DIR) -> list[Path]:
-    """(Re)generate every system of :data:`cosim.systems.SYSTEMS` under ``out``."""
-    return [write_system(name, Path(out) / name, fmu_dir) for name in systems.SYSTEMS]
+    """(Re)generate every system of :data:`cosim.registry.SYSTEMS` under ``out``."""
+    return [write_system(name, Path(out) / name, fmu_dir) for name in registry.SYSTEMS]
 
 
 # -- validation ---------------------------------------------------------------------------------
@@ -187,11 +185,18 @@ class SystemDescription:
     parameters: dict[str, dict[str, Any]]    # instance name -> {variable: value}
     step: float
     start_time: float = 0.0
-    stop_time: float = systems.STOP_TIME
+    stop_time: float = scenario.STOP_TIME
     folder: Path | None = None
     _tmp: str | None = field(default=None, repr=False)
 
+    def __enter__(self) -> "SystemDescription":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.cleanup()
+
     def cleanup(self) -> None:
+        """Remove the folder an ``.ssp`` archive was unpacked into (``with read_system(...)`` does it)."""
         if self._tmp:
             shutil.rmtree(self._tmp, ignore_errors=True)
             self._tmp = None
@@ -262,7 +267,7 @@ def read_system(path: str | Path, fmu_dir: Path | None = None) -> SystemDescript
     parameters: dict[str, dict[str, Any]] = {}
     for c in system.findall("ssd:Elements/ssd:Component", NS):
         name, source = c.get("name"), c.get("source")
-        candidates = [ssd.parent / source, fmu_dir / Path(source).name, ROOT / FMU_DIR / Path(source).name]
+        candidates = [ssd.parent / source, fmu_dir / Path(source).name]
         found = next((p for p in candidates if p.exists()), None)
         if found is None:
             raise SspError(f"component {name!r}: FMU {source} not found (looked in "
@@ -285,12 +290,12 @@ def read_system(path: str | Path, fmu_dir: Path | None = None) -> SystemDescript
             raise SspError(f"connection {c.get('startConnector')} -> {c.get('endConnector')}: connections to "
                            f"the system's own connectors are not supported (flat systems only)")
         connections.append(Connection(start, c.get("startConnector"), end, c.get("endConnector")))
-    step = systems.STEP
+    step = scenario.STEP
     experiment = root.find("ssd:DefaultExperiment", NS)
-    start_time, stop_time = 0.0, systems.STOP_TIME
+    start_time, stop_time = 0.0, scenario.STOP_TIME
     if experiment is not None:
         start_time = float(experiment.get("startTime", 0.0))
-        stop_time = float(experiment.get("stopTime", systems.STOP_TIME))
+        stop_time = float(experiment.get("stopTime", scenario.STOP_TIME))
         node = experiment.find("ssd:Annotations/ssc:Annotation/osp:Algorithm/osp:FixedStepAlgorithm", NS)
         if node is not None:
             step = float(node.get("baseStepSize"))

@@ -1,9 +1,22 @@
-"""Shared fixtures: the FMUs, built once per test session from the current sources."""
+"""Shared fixtures and the test tiers.
+
+Each folder of ``tests/`` is a tier with a marker of the same name (``unit``, ``fmu``, ``system``,
+``external``), so ``python -m pytest -m unit`` picks one; the README lists them.
+"""
 from pathlib import Path
 
 import pytest
 
+ROOT = Path(__file__).resolve().parent.parent
+TIERS = ("unit", "fmu", "system", "external")
 _status = {"code": 0}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        tier = Path(str(item.fspath)).parent.name
+        if tier in TIERS:
+            item.add_marker(getattr(pytest.mark, tier))
 
 
 def pytest_sessionfinish(session, exitstatus):
@@ -19,8 +32,6 @@ def pytest_unconfigure(config):
 
     if slave._loaded:
         slave.exit_process(_status["code"])
-
-ROOT = Path(__file__).resolve().parent.parent
 
 
 @pytest.fixture(scope="session")
