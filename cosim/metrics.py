@@ -53,14 +53,19 @@ COLUMNS = {
 }
 
 
+def stop_row(data: np.ndarray) -> int:
+    """Index of the first row where ``plant.stopped`` is true (else the last row): where a run ends."""
+    stopped = np.flatnonzero(data["plant.stopped"]) if "plant.stopped" in data.dtype.names else []
+    return int(stopped[0]) if len(stopped) else len(data) - 1
+
+
 def compute(data: np.ndarray, band: float = SETTLING_BAND) -> Metrics:
     """Metrics of one run's structured results (fields ``time``, ``plant.*``, ``reference.*``,
     ``controller.*``)."""
     if len(data) == 0:
         raise ValueError("no results to measure")
     t = data["time"]
-    stopped = np.flatnonzero(data["plant.stopped"]) if "plant.stopped" in data.dtype.names else []
-    end = int(stopped[0]) if len(stopped) else len(t) - 1
+    end = stop_row(data)
     e = data["plant.slip"] - data["reference.slip_ref"]
     active = data["controller.abs_active"].astype(bool)
     active[end + 1:] = False

@@ -157,10 +157,7 @@ class Difference:
     samples: int               # samples compared
 
 
-def stop_row(data: np.ndarray) -> int:
-    """Index of the first row where the car is stopped (else the last row)."""
-    stopped = np.flatnonzero(data["plant.stopped"])
-    return int(stopped[0]) if len(stopped) else len(data) - 1
+from ..metrics import stop_row  # noqa: E402  (re-exported: the truth study's callers use it)
 
 
 #: Speed above which :attr:`Difference.slip_rms_fast` is measured [m/s]: the first half of the
