@@ -16,6 +16,7 @@ from pathlib import Path
 EXAMPLES = {
     "build": """examples:
   abs-cosim build                      # FMUs into build/fmus/, systems into build/ssp/
+  abs-cosim build -o dist/abs          # FMUs into dist/abs/fmus/, systems into dist/abs/ssp/
   abs-cosim build --force AbsRig       # rebuild one FMU even if it is up to date""",
     "run": """examples:
   abs-cosim run                                   # the paper's GSMC run, constant reference slip
@@ -119,13 +120,35 @@ class _Progress:
             sys.stderr.write("\r" + " " * (len(self.label) + 60) + "\r")
 
 
-def _prepare(system: str | None, controller: str | None, reference: str | None, quiet: bool = True):
-    """The SystemDescription to run: a named system (built and packed if needed) or a path."""
+def _is_path(system: str) -> bool:
+    return system.endswith((".ssp", ".ssd")) or os.sep in system or Path(system).is_dir()
+
+
+def _system_name(system: str | None, controller: str | None, reference: str | None) -> str:
+    """The named system that ``system`` (default gsmc-constant), ``--controller`` and ``--reference`` pick."""
     from cosim import registry
+
+    name = system or registry.DEFAULT_SYSTEM
+    try:
+        c0, r0 = registry.system(name)
+    except ValueError as error:
+        raise UsageError(str(error)) from None
+    c, r = controller or c0, reference or r0
+    if c not in registry.CONTROLLERS:
+        raise UsageError(f"unknown controller {c!r}; choose one of {', '.join(registry.CONTROLLERS)}")
+    if r not in registry.REFERENCES:
+        raise UsageError(f"unknown reference {r!r}; choose one of {', '.join(registry.REFERENCES)}")
+    return f"{c}-{r}"
+
+
+def _prepare(system: str | None, controller: str | None, reference: str | None, quiet: bool = True):
+    """The SystemDescription to run: a named system (its template with the FMUs, built into
+    build/fmus/ of the current directory if needed) or the path of an .ssp, .ssd or SSP folder."""
     from cosim.build import build_all
+    from cosim.paths import FMU_DIR, SSP_SOURCES
     from cosim.ssp import SspError, read_system
 
-    if system and (system.endswith((".ssp", ".ssd")) or os.sep in system or Path(system).is_dir()):
+    if system and _is_path(system):
         if controller or reference:
             raise UsageError("--controller and --reference select a named system; they cannot change "
                              f"the system file {system}")
@@ -133,22 +156,9 @@ def _prepare(system: str | None, controller: str | None, reference: str | None, 
             return read_system(system)
         except SspError as error:
             raise UsageError(str(error)) from None
-    name = system or registry.DEFAULT_SYSTEM
-    if system is None or controller or reference:
-        c0, r0 = registry.SYSTEMS[registry.DEFAULT_SYSTEM] if system is None else registry.system(name)
-        c, r = controller or c0, reference or r0
-        if c not in registry.CONTROLLERS:
-            raise UsageError(f"unknown controller {c!r}; choose one of {', '.join(registry.CONTROLLERS)}")
-        if r not in registry.REFERENCES:
-            raise UsageError(f"unknown reference {r!r}; choose one of {', '.join(registry.REFERENCES)}")
-        name = f"{c}-{r}"
-    if name not in registry.SYSTEMS:
-        raise UsageError(f"unknown system {name!r}; known: {', '.join(registry.SYSTEMS)} (or a .ssp/.ssd path)")
-    progress = None if quiet else print
-    build_all(progress=progress)
-    from cosim.ssp import pack
-    path, _ = pack(name, Path("build") / "ssp")
-    return read_system(path)
+    name = _system_name(system, controller, reference)
+    build_all(FMU_DIR, progress=None if quiet else print)
+    return read_system(SSP_SOURCES / name, fmu_dir=FMU_DIR)
 
 
 # -- commands -----------------------------------------------------------------------------------
@@ -157,10 +167,13 @@ def cmd_build(args) -> int:
     from cosim.build import build_all
     from cosim.ssp import pack
 
-    build_all(Path(args.out), args.names or None, force=args.force, progress=print)
+    out = Path(args.output)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"-o {out}: not a folder")
+    build_all(out / "fmus", args.names or None, force=args.force, progress=print)
     if not args.names:
         for name in registry.SYSTEMS:
-            path, built = pack(name, Path(args.out).parent / "ssp", fmu_dir=Path(args.out))
+            path, built = pack(name, out / "ssp", fmu_dir=out / "fmus")
             print(f"{'packed' if built else 'up to date'}: {path}")
     return 0
 
@@ -176,8 +189,7 @@ def cmd_run(args) -> int:
         raise UsageError(f"--step {args.step!r} is not allowed: the communication step must be > 0 s")
     if args.v0 is not None and not (math.isfinite(args.v0) and 0 <= args.v0 <= 360):
         raise UsageError(f"--v0 {args.v0!r} is not allowed: the initial speed must be in [0, 360] km/h")
-    system = _prepare(args.system, args.controller, args.reference)
-    try:
+    with _prepare(args.system, args.controller, args.reference) as system:
         params = _parse_params(args.param, list(system.components))
         if args.v0 is not None:
             params.setdefault("plant", {})["v0"] = args.v0 / 3.6
@@ -191,8 +203,6 @@ def cmd_run(args) -> int:
             raise UsageError(str(error).strip("'\"")) from None
         finally:
             progress.done()
-    finally:
-        system.cleanup()
     if len(result.data) and csv_out:
         _atomic_write(csv_out, result.write_csv)
         print(f"wrote {csv_out} ({len(result.data)} rows, {len(result.data.dtype.names)} columns)")
@@ -221,11 +231,8 @@ def cmd_export(args) -> int:
     from cosim.export import export_system
 
     out = _writable(args.output, "FMU")
-    system = _prepare(args.system, None, None)
-    try:
+    with _prepare(args.system, None, None) as system:
         path = export_system(system, out, stop_time=args.stop_time)
-    finally:
-        system.cleanup()
     print(f"wrote {path}")
     return 0
 
@@ -358,12 +365,19 @@ def cmd_plot_friction(args) -> int:
     return 0
 
 
+def _version() -> str:
+    from plant.version import __version__
+
+    return __version__
+
+
 def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="abs-cosim",
         description="FMI co-simulation of ABS wheel-slip control on the Inteco two-wheel rig "
                     "(Oniz, Kayacan, Kaynak 2009).")
     ap.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    ap.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = ap.add_subparsers(dest="command", metavar="COMMAND")
 
     def add(name, func, help_text):
@@ -376,7 +390,8 @@ def parser() -> argparse.ArgumentParser:
 
     p = add("build", cmd_build, "build the FMUs and pack the SSP systems (skips what is up to date)")
     p.add_argument("names", nargs="*", help="FMU names (default: all, and pack every system)")
-    p.add_argument("--out", default="build/fmus", help="FMU folder (default: build/fmus; systems go to its sibling ssp/)")
+    p.add_argument("-o", "--output", default="build", metavar="DIR",
+                   help="output folder: FMUs into DIR/fmus, packed systems into DIR/ssp (default: build)")
     p.add_argument("--force", action="store_true", help="rebuild even if up to date")
 
     p = add("run", cmd_run, "co-simulate a system through its FMUs at 1 ms and print its metrics")
