@@ -4,7 +4,7 @@ For each of the eight systems and each communication step h (0.5, 1, 2, 5 ms; th
 set to h), the paper's scenario without measurement noise (plant.noise_power = 0) is run
 
 * through the FMUs with the abs-cosim master (``cosim.run.simulate``), Gauss-Seidel and Jacobi, and
-* as the monolithic truth (``cosim.engines.truth.simulate``: the plant core integrated by solve_ivp, DOP853,
+* as the monolithic truth (``cosim.engines.truth.integrate_closed_loop``: the plant core integrated by solve_ivp, DOP853,
   rtol 1e-10, atol 1e-12, the reference and controller sampled every h with zero-order hold),
 
 and compared on the samples both runs have until the first standstill: RMS and largest difference of
@@ -66,7 +66,7 @@ def run(names, steps_ms, fmu_dir=None, progress=print):
         for h_ms in sorted(steps_ms):
             h = h_ms * 1e-3
             t0 = time.perf_counter()
-            truths[h_ms] = truth.simulate(controller, reference, h, plant, ctrl, values["reference"])
+            truths[h_ms] = truth.integrate_closed_loop(controller, reference, h, plant, ctrl, values["reference"])
             t_truth = time.perf_counter() - t0
             ratio = round(h_ms / finest)
             sampling = truth.compare(subsample(truths[finest], ratio), truths[h_ms]) if h_ms != finest else None

@@ -57,7 +57,7 @@ ATOL = 1e-12
 METHOD = "DOP853"
 
 
-def simulate(controller: str = "gsmc", reference: str = "constant", step: float = 1e-3,
+def integrate_closed_loop(controller: str = "gsmc", reference: str = "constant", step: float = 1e-3,
              plant_params: Mapping[str, Any] | None = None, controller_params: Mapping[str, Any] | None = None,
              reference_params: Mapping[str, Any] | None = None, stop_time: float = 10.0,
              delay: bool = False, rtol: float = RTOL, atol: float = ATOL, method: str = METHOD,

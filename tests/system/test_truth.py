@@ -48,7 +48,7 @@ def case(name):
 @functools.lru_cache(maxsize=None)
 def truth_run(name, step=1e-3, delay=False):
     controller, reference, plant, ctrl, ref = case(name)
-    return truth.simulate(controller, reference, step, plant, ctrl, ref, delay=delay)
+    return truth.integrate_closed_loop(controller, reference, step, plant, ctrl, ref, delay=delay)
 
 
 _cosim: dict = {}
@@ -68,7 +68,7 @@ def cosim_run(fmus, name, algorithm, step=1e-3):
 def test_open_loop_equals_plant_reference():
     """A constant 3 N.m (the wheel rolls at slip ~0.03) for 0.5 s: the truth's plant trajectory is
     that of cosim.engines.integration.integrate to 1e-8 relative."""
-    out = truth.simulate(step=1e-3, stop_time=0.5, torque=lambda t: 3.0)
+    out = truth.integrate_closed_loop(step=1e-3, stop_time=0.5, torque=lambda t: 3.0)
     ref = integrate(Rig(), [3.0] * 500, 1e-3)
     assert len(out) == 501
     for i, field in enumerate(("plant.omega1", "plant.omega2", "plant.distance")):
@@ -86,7 +86,7 @@ def test_closed_loop_momentum_balance_shows_zero_order_hold(name):
     controller, reference, plant, ctrl, ref = case(name)
     plant = {**plant, "d1": 0.0, "d2": 0.0}
     h = 1e-3
-    out = truth.simulate(controller, reference, h, plant, ctrl, ref)
+    out = truth.integrate_closed_loop(controller, reference, h, plant, ctrl, ref)
     rig = Rig(plant)
     q = rig.r2 * rig.J1 * out["plant.omega1"] + rig.r1 * rig.J2 * out["plant.omega2"]
     tb = out["controller.brake_torque"]
@@ -109,9 +109,9 @@ def test_closed_loop_momentum_balance_shows_zero_order_hold(name):
 
 def test_bad_arguments():
     with pytest.raises(ValueError, match="step"):
-        truth.simulate(step=0.0)
+        truth.integrate_closed_loop(step=0.0)
     with pytest.raises(ValueError, match="encoder"):
-        truth.simulate(plant_params={"encoder": True})
+        truth.integrate_closed_loop(plant_params={"encoder": True})
 
 
 # -- co-simulation against the truth ----------------------------------------------------------------
@@ -134,7 +134,7 @@ def test_gauss_seidel_equals_truth_with_the_seeded_noise(fmus):
     noise parts of the measured slips agree to rounding and the runs as closely as without noise."""
     controller, reference, plant, ctrl, ref = case("gsmc-constant")
     noisy = {**plant, "noise_power": scenario.PAPER_NOISE["noise_power"]}
-    out = truth.simulate(controller, reference, 1e-3, noisy, ctrl, ref)
+    out = truth.integrate_closed_loop(controller, reference, 1e-3, noisy, ctrl, ref)
     system = read_system(SSP_SOURCES / "gsmc-constant", fmu_dir=fmus["AbsRig"].parent)
     gs = simulate(system, "gauss-seidel").data
     d = truth.compare(gs, out)
