@@ -57,11 +57,32 @@ ATOL = 1e-12
 METHOD = "DOP853"
 
 
+def _components(controller, reference, step, plant_params, controller_params, reference_params,
+                open_loop: bool):
+    """The plant core, its measurement noise, the reference and the controller (None in open loop)."""
+    from controllers.reference import Reference
+    from plant.rig import Rig
+    from plant.sensors import BandLimitedNoise
+
+    from .core_loop import make_controller
+
+    if not (math.isfinite(step) and step > 0.0):
+        raise ValueError(f"step = {step!r} is not allowed: must be a finite number > 0 s")
+    rig = Rig(plant_params)
+    p = rig.params
+    if p["encoder"]:
+        raise ValueError("the truth does not model the encoder: set encoder = false")
+    noise = BandLimitedNoise(p["noise_power"], p["noise_sample_time"], p["seed"])
+    ref = Reference({"mode": reference, **(reference_params or {})})
+    ctrl = None if open_loop else make_controller(controller, {**(controller_params or {}), "Ts": step})
+    return rig, noise, ref, ctrl
+
+
 def integrate_closed_loop(controller: str = "gsmc", reference: str = "constant", step: float = 1e-3,
-             plant_params: Mapping[str, Any] | None = None, controller_params: Mapping[str, Any] | None = None,
-             reference_params: Mapping[str, Any] | None = None, stop_time: float = 10.0,
-             delay: bool = False, rtol: float = RTOL, atol: float = ATOL, method: str = METHOD,
-             torque: Any = None) -> np.ndarray:
+                          plant_params: Mapping[str, Any] | None = None, controller_params: Mapping[str, Any] | None = None,
+                          reference_params: Mapping[str, Any] | None = None, stop_time: float = 10.0,
+                          delay: bool = False, rtol: float = RTOL, atol: float = ATOL,
+                          method: str = METHOD, torque: Any = None) -> np.ndarray:
     """The monolithic closed loop (module docstring); one row per sample t_k, including t = 0.
 
     Parameters
@@ -75,25 +96,11 @@ def integrate_closed_loop(controller: str = "gsmc", reference: str = "constant",
 
     Returns a structured array with the fields :data:`FIELDS`.
     """
-    from cosim.engines.core_loop import make_controller
-    from controllers.reference import Reference
-    from cosim.engines.integration import hold_step
-    from plant.rig import Rig
-    from plant.sensors import BandLimitedNoise
+    from .integration import hold_step
 
-    if not (math.isfinite(step) and step > 0.0):
-        raise ValueError(f"step = {step!r} is not allowed: must be a finite number > 0 s")
-    rig = Rig(plant_params)
+    rig, noise, ref, ctrl = _components(controller, reference, step, plant_params, controller_params,
+                                        reference_params, open_loop=torque is not None)
     p = rig.params
-    if p["encoder"]:
-        raise ValueError("the truth does not model the encoder: set encoder = false")
-    noise = BandLimitedNoise(p["noise_power"], p["noise_sample_time"], p["seed"])
-    ctrl_params = dict(controller_params or {})
-    ctrl_params["Ts"] = step
-    ref_params = dict(reference_params or {})
-    ref_params.setdefault("mode", reference)
-    ref = Reference(ref_params)
-    ctrl = None if torque is not None else make_controller(controller, ctrl_params)
     r2, stop_speed, clamp = rig.r2, p["stop_speed"], rig.clamp
     lag = rig.lag
 
