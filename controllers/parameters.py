@@ -30,9 +30,9 @@ __all__ = ["COMMON", "GRAY", "PID", "SMC", "NOMINAL", "PID_PARAMETERS", "GPID_PA
 V_MIN = 3.0
 
 #: Default |Ft - F^t|max [N] of (26): the largest difference of the friction force (4)-(5) between
-#: the rig's two documented parameter sets (manual column and Inteco model file, MODEL.md section 1)
+#: the rig's two documented parameter sets (manual column and Inteco model file, docs/MODEL.md "Parameters")
 #: over slip [0, 1], brake torque [0, 9.03] N.m and speeds 1-19.4 m/s is 0.0030 N (measured by
-#: ``tests/test_smc.py::test_force_error_bound_default_covers_parameter_sets``); rounded up to 0.01 N.
+#: ``tests/unit/test_smc.py::test_force_error_bound_default_covers_parameter_sets``); rounded up to 0.01 N.
 FORCE_ERROR_BOUND = 0.01
 
 
@@ -120,7 +120,7 @@ CONTROLLER_PARAMETERS: dict[str, dict[str, Parameter]] = {
     "pid": PID_PARAMETERS, "gpid": GPID_PARAMETERS, "smc": SMC_PARAMETERS, "gsmc": GSMC_PARAMETERS,
 }
 
-#: The reference slip generator (MODEL.md section 2; paper section V).
+#: The reference slip generator (docs/MODEL.md, "Reference slip"; paper section V).
 REFERENCE_PARAMETERS: dict[str, Parameter] = _table((
     _p("mode", "constant", "", PAPER + ", section V: two cases",
        "constant reference slip, or the peak slip lambda*(V) of the LuGre curves at the Fig. 3 speeds",

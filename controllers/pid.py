@@ -1,4 +1,4 @@
-"""PID and gray PID (GPID) wheel-slip controllers (paper, section V-A; MODEL.md section 3).
+"""PID and gray PID (GPID) wheel-slip controllers (paper, section V-A; docs/MODEL.md, "Controllers").
 
 Discrete law, sample k, sample time Ts, on the error e_k = slip_ref_k - y_k (y = the measured slip
 for PID, the gray prediction lambda^(k+H) of (39) for GPID):

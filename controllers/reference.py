@@ -1,4 +1,4 @@
-"""The reference slip lambda_R of the two cases of the paper's section V (MODEL.md section 2).
+"""The reference slip lambda_R of the two cases of the paper's section V (docs/MODEL.md, "Reference slip").
 
 * ``mode = "constant"``: lambda_R = ``constant_slip`` (default 0.2). The reported ``mu_peak`` is then
   the rig's Inteco curve (7) at that slip, mu(lambda_R) (0.3953 at 0.2): the friction the controller

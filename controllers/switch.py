@@ -28,7 +28,7 @@ reference: the highest speed below 10 m/s at which |lambda - lambda_R| exceeds 0
 30 % margin. GPID is not a case a switch can fix: the 10-step gray extrapolation acts like an
 unfiltered derivative of gain Kp (H + (n - 1)/2) Ts = 6 N.m.s, which makes the sampled loop
 oscillate (torque switching between 0 and 9 N.m) at all speeds; with v_min = 3 m/s its slip stays
-within +0.09 of the reference. ``tests/test_core_loop.py::test_v_min_default_above_measured_loss``
+within +0.09 of the reference. ``tests/unit/test_core_loop.py::test_v_min_default_above_measured_loss``
 repeats the measurement.
 """
 from __future__ import annotations

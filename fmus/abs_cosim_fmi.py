@@ -19,7 +19,7 @@ hidden when the script's own methods run during construction). A script without 
 its globals after one or two instances and the interpreter's heap is corrupted (a segfault at the
 next instantiation). :class:`CoreSlave` compensates by keeping a reference from the moment the
 script defines its class and two more per instance (:data:`_PINNED`; 16 bytes each), and
-``tests/test_fmu_lifecycle.py`` checks in a fresh process that repeated instantiation leaves every
+``tests/fmu/test_fmu_lifecycle.py`` checks in a fresh process that repeated instantiation leaves every
 object of the script module with at least the references it had.
 
 A second pythonfmu 0.7.0 pitfall: an exception that leaves a method makes the call return fmi2Fatal,

@@ -42,7 +42,8 @@ class FrictionModel(Protocol):
 class IntecoPolynomial:
     """Formula (7): mu = w4 lambda^p / (a + lambda^p) + w3 lambda^3 + w2 lambda^2 + w1 lambda.
 
-    Coefficients from Inteco's fit of measurements on the rig (MODEL.md section 1). Peak
+    Coefficients from Inteco's fit of measurements on the rig (its manual and simulation model; see
+    docs/MODEL.md, "Friction"). Peak
     mu = 0.3954 at lambda = 0.1875; mu(1) = 0.3992.
     """
 

@@ -1,9 +1,10 @@
 """One description of every rig parameter: name, default value, unit, source and allowed range.
 
-The values are those of MODEL.md section 1 (Inteco, "ABS - The Laboratory Anti-lock Braking System,
-User's Manual", section 5, manual column), section 2 (Canudas de Wit et al. 2003) and the sensor
-description of the paper (Oniz, Kayacan, Kaynak 2009). The FMU declaration, the SSP connectors and
-the core's validation are all generated from :data:`RIG_PARAMETERS`.
+The values come from the rig maker's documentation (Inteco, "ABS - The Laboratory Anti-lock Braking
+System, User's Manual", section 5, manual column, for the quantities of the paper's Table I), the LuGre
+passenger-tyre set of Canudas de Wit et al. 2003 and the sensor description of the paper (Oniz,
+Kayacan, Kaynak 2009); docs/MODEL.md, "Parameters", lists them all. The FMU declaration, the SSP
+connectors and the core's validation are all generated from :data:`RIG_PARAMETERS`.
 """
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ MANUAL = "Inteco ABS user's manual, section 5 (manual column)"
 MODEL_FILE = "Inteco abs_sim.mdl / sabs.m"
 LUGRE = "Canudas de Wit et al. 2003, passenger tyre"
 PAPER = "Oniz, Kayacan, Kaynak 2009"
-CHOSEN = "abs-cosim choice (MODEL.md leaves it open)"
+CHOSEN = "abs-cosim choice (the paper leaves it open)"
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""The plain-Python closed loop (controllers/loop.py): the paper's experiment (70 km/h, section V),
+"""The plain-Python closed loop (cosim/engines/core_loop.py): the paper's experiment (70 km/h, section V),
 the Jacobi and Gauss-Seidel conventions of the module docstring, and the low-speed default.
 
 Where the numbers come from:

@@ -2,11 +2,11 @@
 
 Where the expected numbers come from:
 
-* Inteco: the check values of MODEL.md section 1 (peak 0.3954 at 0.1875, mu(1) ~ 0.399).
+* Inteco: the check values of Inteco's fit (docs/MODEL.md, "Friction": peak 0.3954 at 0.1875, mu(1) ~ 0.399).
 * LuGre closed form: a numerical steady state of the distributed LuGre model of Canudas de Wit et al.
   2003, computed here by the method of lines and marched in time with scipy's solve_ivp; the tolerance
   is the scheme's own discretisation error, measured by grid refinement in the test.
-* Peaks: an independent, vectorised implementation of formula (8) (as written in MODEL.md section 2)
+* Peaks: an independent, vectorised implementation of formula (8) (as written in docs/MODEL.md, "Friction")
   maximised by brute force on a 1e-6 slip grid.
 """
 import math
@@ -30,7 +30,7 @@ def lugre(road="dry"):
 # -- Inteco polynomial (7) ----------------------------------------------------------------------------
 
 def test_inteco_check_values():
-    """MODEL.md section 1: peak mu = 0.3954 at lambda = 0.1875, mu(1) ~ 0.399.
+    """Inteco's fit (docs/MODEL.md, "Friction"): peak mu = 0.3954 at lambda = 0.1875, mu(1) ~ 0.399.
 
     The check values are rounded to 4 (peak) and 3 (mu(1)) decimals, so they hold to half a unit of
     the last decimal: 5e-5 and 5e-4.
@@ -47,7 +47,7 @@ def test_inteco_check_values():
 # -- pseudo-static LuGre (8) against the distributed model --------------------------------------------
 
 def stribeck(model, vr):
-    """h(vr) as written in MODEL.md section 2, times the road factor (independent of ``model.h``)."""
+    """h(vr) as written in docs/MODEL.md, "Friction", times the road factor (independent of ``model.h``)."""
     return model.theta * (model.mu_c + (model.mu_s - model.mu_c) * math.exp(-math.sqrt(abs(vr) / model.v_s)))
 
 
@@ -140,7 +140,8 @@ def test_closed_form_is_the_steady_state_of_the_distributed_model(slip, speed, r
 # -- peaks of the LuGre family (Fig. 3) ---------------------------------------------------------------
 
 def lugre_closed_form(model, slip, speed):
-    """Formula (8) of MODEL.md section 2, braking (vr = -slip V), vectorised over ``slip`` in (0, 1]."""
+    """Formula (8) as corrected in docs/MODEL.md, "Friction": braking (vr = -slip V), vectorised over
+    ``slip`` in (0, 1]."""
     vr = slip * speed                                     # |vr|
     h = model.theta * (model.mu_c + (model.mu_s - model.mu_c) * np.exp(-np.sqrt(vr / model.v_s)))
     with np.errstate(divide="ignore", invalid="ignore"):  # slip 1: |eta| = inf, handled by the where

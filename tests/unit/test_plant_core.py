@@ -1,10 +1,11 @@
 """The plant core: physics sanity of the rig, its integrator against a tight reference, the sensors and
 the checks of bad parameters and inputs.
 
-Where the expected numbers come from: equations (2)-(6) of the paper (MODEL.md section 1) for the
+Where the expected numbers come from: equations (2)-(6) of the paper (docs/MODEL.md, "The rig") for the
 physics bounds and the quasi-steady rolling slip; cosim.engines.integration.integrate (solve_ivp DOP853,
 rtol 1e-11) for the integrator; Simulink's band-limited-white-noise semantics and normal-sampling
-statistics for the noise; the encoder definition of MODEL.md (2 pi / 2048, 1 ms quotients).
+statistics for the noise; the encoder definition of the paper (2 pi / 2048 rad; 1 ms quotients, docs/MODEL.md,
+"Measurement noise and sensors").
 """
 import math
 

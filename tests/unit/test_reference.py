@@ -1,5 +1,5 @@
 """The reference slip: constant (paper section V, lambda_R = 0.2) and velocity-dependent (the peaks of
-the pseudo-static LuGre curves of Fig. 3, MODEL.md section 2).
+the pseudo-static LuGre curves of Fig. 3, docs/MODEL.md, "Reference slip").
 
 Expected values come from the plant core's friction module (find_peak on its LuGre model, the Inteco
 polynomial) and from linear interpolation by hand between two table points.
@@ -19,7 +19,7 @@ def test_constant_mode(speed):
     slip, mu = ref.evaluate(speed)
     assert slip == 0.2
     assert mu == pytest.approx(IntecoPolynomial().mu(0.2), rel=1e-15)
-    assert mu == pytest.approx(0.3953, abs=2e-4)      # MODEL.md: the curve is 0.3954 at its peak 0.1875
+    assert mu == pytest.approx(0.3953, abs=2e-4)      # the curve's peak is 0.3954 at 0.1875
 
 
 def test_constant_mode_value():
@@ -50,7 +50,7 @@ def test_velocity_mode_interpolates_linearly():
 
 
 def test_velocity_mode_clamped_outside_table():
-    """Below 6 m/s the 6 m/s peak, above 30 m/s the 30 m/s peak (MODEL.md section 2)."""
+    """Below 6 m/s the 6 m/s peak, above 30 m/s the 30 m/s peak (docs/MODEL.md, "Reference slip")."""
     ref = Reference({"mode": "velocity"})
     p6, p30 = find_peak(PseudoStaticLuGre(), 6.0), find_peak(PseudoStaticLuGre(), 30.0)
     for v in (0.0, 1.0, 5.99, -2.0):

@@ -179,7 +179,7 @@ def test_model_mismatch_changes_the_equivalent_torque():
 
 def test_force_error_bound_default_covers_parameter_sets():
     """The default |Ft - F^t|max (0.01 N) bounds the friction-force difference between the rig's two
-    documented parameter sets (MODEL.md section 1, manual vs model file), measured with the plant
+    documented parameter sets (docs/MODEL.md, "Parameters": manual vs model file), measured with the plant
     core's own forces over slip [0, 1], torque [0, 9.03] N.m and speeds 1-19.4 m/s (0.0030 N)."""
     manual = Rig()
     model_file = Rig({"J1": 7.5281e-3, "J2": 25.603e-3, "d1": 1.2e-4, "d2": 2.25e-4, "M10": 0.003,
