@@ -31,7 +31,7 @@ STOP_WHEN = ("plant", "stopped")
 #: as the variance of the 1 ms samples (sigma = 3.2e-3 on the slip), i.e. a Simulink power of
 #: 1e-5 x 1 ms = 1e-8. The other reading, Simulink power 1e-5 at Tn = 1 ms (variance 1e-2, sigma 0.1,
 #: half the reference slip), makes every controller lose the reference, which the paper's Figs. 6-10
-#: do not show; the report compares both (docs/MODEL.md, "Measurement noise").
+#: do not show; the report compares both (docs/MODEL.md, "Measurement noise and sensors").
 PAPER_NOISE = {"noise_power": 1e-8, "noise_sample_time": 1e-3, "seed": 0}
 
 
