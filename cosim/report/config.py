@@ -1,0 +1,146 @@
+"""What the report runs and how it judges: the criteria, the noise readings, the roads, the grid.
+
+Every controller, reference and system comes from :mod:`cosim.registry`; every model value the report
+quotes comes from the parameter tables (:mod:`plant.parameters`, :mod:`controllers.parameters`) or
+from :mod:`cosim.scenario`, so that the report says what was run.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from controllers.parameters import GRAY, REFERENCE_PARAMETERS, V_MIN
+from plant.parameters import PARAMETERS_BY_NAME
+
+from .. import metrics as _metrics
+from .. import registry
+from .. import scenario as _scenario
+
+CONTROLLERS: tuple[str, ...] = tuple(registry.CONTROLLERS)
+REFERENCES: tuple[str, ...] = registry.REFERENCES
+LOCKED = "locked"
+LABELS: dict[str, str] = {**{c.name: c.label for c in registry.CONTROLLERS.values()},
+                          LOCKED: "locked wheel (no ABS)"}
+#: The systems, reference-major: every controller with the constant reference, then with the velocity one.
+SYSTEM_NAMES: tuple[str, ...] = tuple(name for ref in REFERENCES for name, (_, r) in registry.SYSTEMS.items()
+                                      if r == ref)
+
+#: Model values the report quotes (the defaults of the parameter tables and the scenario).
+REF_SLIP: float = REFERENCE_PARAMETERS["constant_slip"].value      # the constant reference slip
+V_EPS: float = PARAMETERS_BY_NAME["v_eps"].value                   # slip and friction fade out below it
+STOP_SPEED: float = PARAMETERS_BY_NAME["stop_speed"].value         # plant.stopped below it
+TORQUE_MAX: float = PARAMETERS_BY_NAME["brake_torque_max"].value
+KMH_PER_MS = 3.6
+V0_KMH: float = _scenario.scenario(*registry.SYSTEMS[registry.DEFAULT_SYSTEM])["plant"]["v0"] * KMH_PER_MS
+STEP: float = _scenario.STEP
+SYSTEM_STOP_TIME: float = _scenario.STOP_TIME                      # the SSP systems' default stop time
+VMIN: float = V_MIN                                                # the ABS switches off below it
+
+#: Upper bound of every run [s]; runs end when the car is at rest (plant.stopped).
+STOP_TIME = 30.0
+#: The initial transient excluded from the tracking criterion and the window of the transient
+#: overshoot [s] (about 4x the PID's rise time to the settling band).
+TRANSIENT = 0.3
+#: Band of the tracking criterion and of the convergence ("reach") time: the settling band of
+#: :mod:`cosim.metrics` (0.02, 10 % of the paper's reference slip 0.2).
+BAND = _metrics.SETTLING_BAND
+#: A controller tracks the reference if |slip - slip_ref| <= BAND for at least this fraction of the
+#: ABS-active time after TRANSIENT.
+TRACK_FRACTION = 0.9
+#: "About the same" stopping distance: the controllers' mean distances within this relative spread.
+DISTANCE_TOLERANCE = 0.05
+#: A claim "holds" when its inequality holds in at least this fraction of the (paired) seeds.
+CONSISTENT = 0.9
+#: The locked-wheel baseline: the low-speed switch above any speed turns the ABS off from t = 0.
+LOCKED_V_MIN = 100.0
+#: Worker restarts allowed after a worker process died.
+MAX_RESTARTS = 3
+#: "Near the reference" for the noise question: |steady-state error| at most this for every system.
+NEAR_REFERENCE = 0.05
+
+#: The paper's "noise power 1e-5" (section V; its sample time not given).
+PAPER_NOISE_POWER = 1e-5
+_TN = _scenario.PAPER_NOISE["noise_sample_time"]
+
+
+def sci(x: float) -> str:
+    """``x`` in the shortest form, exponents without padding: 1e-05 -> "1e-5"."""
+    text = f"{x:g}"
+    mantissa, e, exponent = text.partition("e")
+    return f"{mantissa}e{int(exponent)}" if e else text
+
+
+def _ms(seconds: float) -> str:
+    return f"{1e3 * seconds:g} ms"
+
+
+#: Readings of the paper's "noise power 1e-5" (section V; sample time not given). name -> (plant
+#: parameters, description). "variance" is the project's choice (cosim.scenario.PAPER_NOISE).
+NOISE_READINGS: dict[str, tuple[dict[str, float], str]] = {
+    "variance": ({"noise_power": _scenario.PAPER_NOISE["noise_power"], "noise_sample_time": _TN},
+                 f"{sci(PAPER_NOISE_POWER)} is the variance of the {_ms(_TN)} samples (Simulink power "
+                 f"{sci(_scenario.PAPER_NOISE['noise_power'])} at Tn = {_ms(_TN)})"),
+    "simulink": ({"noise_power": PAPER_NOISE_POWER, "noise_sample_time": _TN},
+                 f"Simulink band-limited white noise, power {sci(PAPER_NOISE_POWER)} at the {_ms(_TN)} step "
+                 "(variance = power / Tn)"),
+    "simulink-tn0.1": ({"noise_power": PAPER_NOISE_POWER, "noise_sample_time": 0.1},
+                       f"Simulink power {sci(PAPER_NOISE_POWER)} at the block's default sample time Tn = {0.1:g} s"),
+    "none": ({"noise_power": 0.0, "noise_sample_time": _TN}, "no noise"),
+}
+MAIN_READING = "variance"
+#: The other master algorithm, run on a few seeds to check that no verdict hangs on the one-step
+#: delay of Jacobi.
+GAUSS_SEIDEL = "gauss-seidel"
+
+
+def sigma(reading: str) -> float:
+    """Standard deviation of the slip noise under ``reading``: sqrt(power / Tn)."""
+    p = NOISE_READINGS[reading][0]
+    return math.sqrt(p["noise_power"] / p["noise_sample_time"])
+
+
+#: The gray predictor grid of the open question; the paper's cell is the gray defaults.
+GRID_H = tuple(range(1, 21))
+GRID_N = tuple(range(4, 11))
+QUICK_GRID_H = (1, 5, 10, 20)
+QUICK_GRID_N = (4, 5, 8)
+DEFAULT_H = next(p.value for p in GRAY if p.name == "H")
+DEFAULT_N = next(p.value for p in GRAY if p.name == "n")
+
+#: Roads of the open question: name -> (label, base system, parameter overrides). On snow the plant,
+#: the reference table and the controller's nominal friction model are the LuGre curves (8) of the
+#: snow preset (there is no low-friction Inteco curve; dry LuGre makes the rig's lever
+#: self-energising, see controllers.smc).
+ROADS: dict[str, tuple[str, str, dict[str, dict[str, Any]]]] = {
+    "dry": (f"dry rig (Inteco curve (7)), constant reference {REF_SLIP:g}", "gsmc-constant", {}),
+    "snow": ("snow (LuGre (8), snow preset), velocity reference lambda*(V) of snow", "gsmc-velocity", {
+        "plant": {"friction_model": "lugre", "road": "snow"},
+        "reference": {"mode": "velocity", "road": "snow"},
+        "controller": {"friction_model": "lugre", "road": "snow"},
+    }),
+}
+
+#: Other low-friction presets, run once (GSMC, velocity reference of the same road) to show why the
+#: open question uses snow.
+PROBE_ROADS = ("wet", "ice")
+
+#: The SMC control experiment: the plain SMC with this fraction of its boundary layer delta.
+CONTROL_DELTA_FACTOR = 0.5
+CONTROL_DELTA: float = CONTROL_DELTA_FACTOR * registry.controller("smc").parameters["delta"].value
+
+#: The report's metrics beyond cosim.metrics: name -> (label, unit, format).
+EXTRA_COLUMNS: dict[str, tuple[str, str, str]] = {
+    "reach_time": (f"convergence time (first |e| < {BAND})", "s", "{:.3f}"),
+    "transient_overshoot": (f"transient overshoot (first {TRANSIENT:g} s)", "-", "{:.4f}"),
+    "late_mean_error": ("steady-state error (mean e, 2nd half of ABS on)", "-", "{:+.4f}"),
+    "late_std": ("fluctuation (std e, 2nd half of ABS on)", "-", "{:.4f}"),
+    "tracking_fraction": (f"time within ±{BAND} after {TRANSIENT:g} s", "-", "{:.3f}"),
+    "error_p90": (f"90th percentile of |e| after {TRANSIENT:g} s", "-", "{:.4f}"),
+    "max_slip_active": ("largest slip while ABS on", "-", "{:.3f}"),
+    "noise_std": ("std of the slip measurement noise", "-", "{:.4f}"),
+}
+
+
+def columns() -> dict[str, tuple[str, str, str]]:
+    """Every metric of the report: cosim.metrics.COLUMNS, then EXTRA_COLUMNS."""
+    return {**_metrics.COLUMNS, **EXTRA_COLUMNS}
