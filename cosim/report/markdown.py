@@ -149,7 +149,6 @@ def _summary(ctx: Context) -> list[str]:
     runs, cl, by = ctx.runs, ctx.cl, ctx.by
     L: list[str] = []
     add = L.append
-    # -- summary
     add("## Summary")
     add("")
     rows = []
@@ -193,7 +192,6 @@ def _figures(ctx: Context) -> list[str]:
     rel, n = ctx.rel, ctx.n
     L: list[str] = []
     add = L.append
-    # -- figures
     add("## Figures")
     add("")
     add("### Fig. 3 — friction coefficient vs wheel slip")
@@ -236,7 +234,6 @@ def _metrics(ctx: Context) -> list[str]:
     runs, s, rel = ctx.runs, ctx.s, ctx.rel
     L: list[str] = []
     add = L.append
-    # -- metrics
     add(metrics_section(runs, s, level=2))
     add(f"CSV: [`metrics.csv`]({rel.get('metrics_csv', '')}) (mean, std per system and metric), "
         f"[`runs.csv`]({rel.get('runs', '')}) (every run of the report).")
@@ -250,7 +247,6 @@ def _claims(ctx: Context) -> list[str]:
     cl = ctx.cl
     L: list[str] = []
     add = L.append
-    # -- claims
     add("## The claims, measured")
     add("")
     add("Criteria, taken from the paper's wording (it quantifies none); neither they nor the models or gains "
@@ -408,7 +404,6 @@ def _noise(ctx: Context) -> list[str]:
     runs, s, rel, ev, fit = ctx.runs, ctx.s, ctx.rel, ctx.ev, ctx.fit
     L: list[str] = []
     add = L.append
-    # -- noise
     add("## The noise question")
     add("")
     add(f"The paper gives a noise power of {sci(PAPER_NOISE_POWER)} on the slip measurement and no sample time. Simulink's "
@@ -442,7 +437,6 @@ def _grid_intro(ctx: Context) -> list[str]:
     runs, s, peaks = ctx.runs, ctx.s, ctx.peaks
     L: list[str] = []
     add = L.append
-    # -- grid
     add("## The open question: the gray predictor's step size H and window n")
     add("")
     add(f"GSMC for H ∈ {{{', '.join(map(str, s.grid_h))}}} × n ∈ {{{', '.join(map(str, s.grid_n))}}} "
@@ -549,7 +543,6 @@ def _odd_things(ctx: Context) -> list[str]:
     inteco, mu = ctx.peaks[0], IntecoPolynomial().mu
     L: list[str] = []
     add = L.append
-    # -- odd things
     add("## Odd things found in the models")
     add("")
     add(f"* **The locked wheel stops shortest** ({locked_d:.2f} m vs ≥ {min(dists.values()):.2f} m with ABS). "
@@ -594,7 +587,6 @@ def _files(ctx: Context) -> list[str]:
             ("grid_dry_csv", "GSMC H × n grid, dry"), ("grid_snow_csv", "GSMC H × n grid, snow"),
             ("runs", "every run: set, case, system, seed (or H, n), error, all metrics")) if k in rel], "ll"))
     add("")
-    return "\n".join(L)
 
     return L
 

@@ -7,6 +7,7 @@ REPORT.md embeds exists, and that every number is finite (NaN only where a metri
 undefined: never converged / never settled, or a slip metric of the locked-wheel run, whose ABS is
 never active).
 """
+import ast
 import csv
 import math
 import re
@@ -16,6 +17,7 @@ import numpy as np
 import pytest
 
 from cosim import report as R
+from cosim.report import analysis, config, experiment
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 FIGURES = ("fig03_friction.png", "fig06_slip_pid_gpid_constant.png", "fig07_distance_pid_gpid_constant.png",
@@ -50,7 +52,7 @@ def test_extra_metrics_on_a_ramp_with_an_offset():
     # slip ramps 0 -> 0.19 over 100 samples, then holds 0.19: reaches |e| < 0.02 once slip > 0.18
     ramp = np.linspace(0.0, 0.19, 101)
     slip = np.concatenate([ramp, np.full(900, 0.19)])
-    m = R.extra_metrics(recording(slip))
+    m = experiment.extra_metrics(recording(slip))
     first = np.flatnonzero(np.abs(slip - 0.2) < 0.02)[0]
     assert m["reach_time"] == pytest.approx(first * 1e-3)
     assert m["transient_overshoot"] == 0.0
@@ -65,7 +67,7 @@ def test_extra_metrics_on_a_ramp_with_an_offset():
 def test_extra_metrics_overshoot_and_never_converging():
     slip = np.full(1000, 0.1)
     slip[50:60] = 0.25                               # a peak 0.05 over the reference inside the first 0.3 s
-    m = R.extra_metrics(recording(slip))
+    m = experiment.extra_metrics(recording(slip))
     assert m["transient_overshoot"] == pytest.approx(0.05)
     assert math.isnan(m["reach_time"])               # |e| is 0.1, or 0.05 at the peak: never < 0.02
     assert m["late_mean_error"] == pytest.approx(-0.1)
@@ -73,18 +75,18 @@ def test_extra_metrics_overshoot_and_never_converging():
 
 
 def test_extra_metrics_without_abs_are_nan():
-    m = R.extra_metrics(recording(np.full(500, 1.0), active=np.zeros(500, bool)))
+    m = experiment.extra_metrics(recording(np.full(500, 1.0), active=np.zeros(500, bool)))
     assert math.isnan(m["reach_time"]) and math.isnan(m["late_mean_error"]) and math.isnan(m["tracking_fraction"])
     assert m["noise_std"] == pytest.approx(0.01)
 
 
 def test_stats_and_formatting():
-    assert R.stats([1.0, 3.0]) == (2.0, pytest.approx(math.sqrt(2.0)), 2, 2)
-    assert R.stats([1.0, math.nan]) == (1.0, 0.0, 1, 2)
-    mean, std, k, n = R.stats([math.nan])
+    assert analysis.stats([1.0, 3.0]) == (2.0, pytest.approx(math.sqrt(2.0)), 2, 2)
+    assert analysis.stats([1.0, math.nan]) == (1.0, 0.0, 1, 2)
+    mean, std, k, n = analysis.stats([math.nan])
     assert math.isnan(mean) and (k, n) == (0, 1)
-    assert R.fmt_stats("settling_time", [math.nan, math.nan]) == "never"
-    assert R.fmt_stats("stopping_distance", [1.0, 3.0, math.nan]) == "2.000 ± 1.414 (2/3)"
+    assert analysis.fmt_stats("settling_time", [math.nan, math.nan]) == "never"
+    assert analysis.fmt_stats("stopping_distance", [1.0, 3.0, math.nan]) == "2.000 ± 1.414 (2/3)"
 
 
 def test_main_report_rejects_bad_settings(tmp_path):
@@ -169,7 +171,7 @@ def test_no_run_failed_and_run_numbers_are_finite(report):
 def test_metrics_table_is_finite_and_covers_every_system(report):
     out, _, _ = report
     rows = _numbers(out / "metrics.csv")
-    assert {r["system"] for r in rows} == set(R.SYSTEM_NAMES)
+    assert {r["system"] for r in rows} == set(config.SYSTEM_NAMES)
     for r in rows:
         assert int(r["runs"]) == 2
         if int(r["finite_runs"]) > 0:
@@ -190,12 +192,12 @@ def test_claims_have_verdicts_and_finite_numbers(report):
 def test_noise_and_grid_tables_are_finite(report):
     out, _, _ = report
     rows = _numbers(out / "noise.csv")
-    assert {r["reading"] for r in rows} == set(R.NOISE_READINGS)
+    assert {r["reading"] for r in rows} == set(config.NOISE_READINGS)
     for r in rows:
         for key, value in r.items():
             if _is_number(value):
                 assert math.isfinite(float(value)), (r["reading"], r["system"], key)
-    for road in R.ROADS:
+    for road in config.ROADS:
         rows = _numbers(out / f"grid_{road}.csv")
         assert {(int(r["H"]), int(r["n"])) for r in rows} == {(1, 4), (1, 5), (10, 4), (10, 5)}
         for r in rows:
@@ -207,3 +209,28 @@ def test_progress_reaches_the_total(report):
     _, _, calls = report
     assert calls and calls[-1][0] == calls[-1][1]
     assert [c[0] for c in calls] == list(range(1, len(calls) + 1))
+
+
+#: Numbers that may stand in the prose: the paper's figure and equation numbers, the year of the paper,
+#: seed 0, and the constants of formulas and definitions (max(e, 0), (n - 1)/2, the 90th percentile).
+_ALLOWED = re.compile(r"Fig\. \d+|\(\d+\)|GM\(1,\s?1\)|\b2009\b|[Ss]eeds?[- ]0|t = 0|2nd half|90th percentile|90 % of the time|"
+                      r"max\(e, 0\)|\(n − 1\)/2|between 0 and full|slip ≈ 1|\b1/V\b|≈ 2e")
+_NUMBER = re.compile(r"(?<![\w.])\d+(?:\.\d+)?(?:e-?\d+)?(?!\w)")
+
+
+def _prose_literals(path: Path):
+    """(line, text) of every string literal of ``path`` but the format specs of f-strings."""
+    tree = ast.parse(path.read_text())
+    specs = {id(c) for n in ast.walk(tree) if isinstance(n, ast.FormattedValue) and n.format_spec is not None
+             for c in ast.walk(n.format_spec)}
+    return [(n.lineno, n.value) for n in ast.walk(tree)
+            if isinstance(n, ast.Constant) and isinstance(n.value, str) and id(n) not in specs]
+
+
+@pytest.mark.parametrize("module", ["markdown", "prose"])
+def test_report_prose_types_in_no_number(module):
+    # every number of REPORT.md is computed or read from the parameters: a finding typed into the text
+    # (e.g. "≈ 6 N·m·s") belongs in docs/FINDINGS.md or must be computed
+    path = Path(R.__file__).parent / f"{module}.py"
+    typed = [(line, _NUMBER.findall(_ALLOWED.sub("", text)), text[:80]) for line, text in _prose_literals(path)]
+    assert [t for t in typed if t[1]] == []
