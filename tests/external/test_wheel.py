@@ -35,7 +35,9 @@ def _run(cmd, cwd, timeout=900):
 @pytest.fixture(scope="module")
 def dist(tmp_path_factory):
     out = tmp_path_factory.mktemp("dist")
-    _run([sys.executable, "-m", "build", "--sdist", "--wheel", "--outdir", out, ROOT], cwd=ROOT)
+    # no --sdist/--wheel: the wheel is built from the sdist in a temporary folder, which proves the sdist
+    # complete and keeps stale files of the checkout's build/ out of the wheel
+    _run([sys.executable, "-m", "build", "--outdir", out, ROOT], cwd=ROOT)
     wheels, sdists = sorted(out.glob("*.whl")), sorted(out.glob("*.tar.gz"))
     assert len(wheels) == 1 and len(sdists) == 1, sorted(p.name for p in out.iterdir())
     return wheels[0], sdists[0]
