@@ -19,7 +19,7 @@ What the exported FMU has:
   ("must be an even multiple of fixedStepSize"). ``simulate_fmu(..., output_interval=1e-3)``.
 
 The container's algorithm (its source: ``native/container-fmu`` in the FMPy repository; checked by
-``tests/test_export.py``): at every internal step it steps every nested FMU from t_k, then walks the
+``tests/system/test_export.py``): at every internal step it steps every nested FMU from t_k, then walks the
 connections *in their order*, each reading its source and setting its target. Ordered so that a
 source's own inputs are set before it is read (the plant first, then the feedthrough blocks in
 dependency order: :func:`ordered_connections`), this is our **Gauss-Seidel**: the controller's torque
@@ -63,6 +63,7 @@ from typing import Any, Iterable, Mapping
 
 from .master import ConfigurationError, Connection, dependency_order
 from .ssp import SystemDescription, read_system
+from .wiring import feedthrough, variables, wiring_problems
 
 #: Output name of the exported FMU -> ``component.variable`` of the system.
 SIGNALS: dict[str, str] = {
@@ -82,7 +83,7 @@ STOP_TIME = 2.6
 
 _NS = uuid.UUID("0f1c7f2e-3b0a-4d61-9a52-6f1d2a7c9e03")
 #: FMI 2 type of a component variable -> the container's type name (its JSON configuration uses the
-#: FMI 3 names; a connection declared "Real" is not understood: the TOOLCHAIN workaround).
+#: FMI 3 names; fmpy 0.3.32's container does not understand a connection declared "Real").
 CONTAINER_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
 
 
@@ -143,131 +144,161 @@ def export_system(system_path_or_description: str | os.PathLike | SystemDescript
     Returns the path written. The GUID is derived from the nested FMUs' GUIDs, the wiring, the
     parameter values, the outputs and the step, so the same export gives the same GUID.
     """
-    from fmpy import read_model_description
-    from fmpy.container_fmu.cli import create_container_fmu
-    from fmpy.container_fmu.config import Component, Configuration, Connection as ContainerConnection
-    from fmpy.model_description import CoSimulation, DefaultExperiment, ModelDescription, ModelVariable, \
-        Unknown
-
     if isinstance(system_path_or_description, SystemDescription):
-        system, owned = system_path_or_description, False
-    else:
-        system, owned = read_system(system_path_or_description), True
-    try:
-        step = system.step if step is None else float(step)
-        if not step > 0:
-            raise ExportError(f"step = {step!r} must be > 0")
-        mds = {name: read_model_description(str(path)) for name, path in system.components.items()}
-        variables = {name: {v.name: v for v in md.modelVariables} for name, md in mds.items()}
-        components = {name: Component(name=name, filename=Path(path), modelDescription=mds[name])
-                      for name, path in system.components.items()}
+        return _export(system_path_or_description, out_path, signals, step, stop_time)
+    with read_system(system_path_or_description) as system:
+        return _export(system, out_path, signals, step, stop_time)
 
-        def lookup(component: str, var: str, what: str):
-            if component not in variables:
-                raise ExportError(f"{what}: no component {component!r}; known: {', '.join(variables)}")
-            try:
-                v = variables[component][var]
-            except KeyError:
-                raise ExportError(f"{what}: {component} has no variable {var!r}") from None
-            if v.type not in CONTAINER_TYPES:
-                raise ExportError(f"{what}: {component}.{var} is of type {v.type}, which the container "
-                                  f"does not pass (only {', '.join(CONTAINER_TYPES)})")
-            return v
+
+class _Container:
+    """The pieces of the container's configuration for one system: its components, their model
+    descriptions and variables, and the variables it maps (with the identity they give the GUID)."""
+
+    def __init__(self, system: SystemDescription):
+        from fmpy import read_model_description
+        from fmpy.container_fmu.config import Component
+        from fmpy.model_description import ModelVariable
+
+        self.system = system
+        self.mds = {name: read_model_description(str(path)) for name, path in system.components.items()}
+        self.variables = {name: variables(md) for name, md in self.mds.items()}
+        self.components = {name: Component(name=name, filename=Path(path), modelDescription=self.mds[name])
+                           for name, path in system.components.items()}
+        problems = wiring_problems(self.variables, system.connections, system.parameters, CONTAINER_TYPES)
+        if problems:
+            raise ExportError("; ".join(problems))
+        # the container's value reference i + 1 is its i-th mapped variable; 0 is the time
+        self.model_variables = [ModelVariable(name="time", type="Real", causality="independent",
+                                              variability="continuous", description="simulation time")]
+        self.mappings: dict[Any, list] = {}
+        self.outputs: list = []
+        self.identity: list[str] = []
+
+    def lookup(self, component: str, var: str, what: str):
+        if component not in self.variables:
+            raise ExportError(f"{what}: no component {component!r}; known: {', '.join(self.variables)}")
+        try:
+            v = self.variables[component][var]
+        except KeyError:
+            raise ExportError(f"{what}: {component} has no variable {var!r}") from None
+        if v.type not in CONTAINER_TYPES:
+            raise ExportError(f"{what}: {component}.{var} is of type {v.type}, which the container "
+                              f"does not pass (only {', '.join(CONTAINER_TYPES)})")
+        return v
+
+    def connections(self) -> list:
+        """The container's connections, in the order of :func:`ordered_connections`."""
+        from fmpy.container_fmu.config import Connection as ContainerConnection
 
         def typed(v):
-            # the container's configuration takes the FMI 3 type names for connections (workaround)
+            # the container's configuration takes the FMI 3 type names for connections: a connection
+            # declared "Real" is not understood by fmpy 0.3.32's container
             c = copy.copy(v)
             c.type = CONTAINER_TYPES[v.type]
             return c
 
-        feedthrough = {}
-        for name, md in mds.items():
-            inputs = {v.valueReference for v in md.modelVariables if v.causality == "input"}
-            feedthrough[name] = bool(inputs) and any(
-                u.dependencies is None or any(d.valueReference in inputs for d in u.dependencies)
-                for u in md.outputs)
+        out = []
+        for c in ordered_connections(self.system, {n: feedthrough(md) for n, md in self.mds.items()}):
+            src, dst = self.variables[c.source][c.output], self.variables[c.target][c.input]
+            out.append(ContainerConnection(self.components[c.source], [typed(src)],
+                                           self.components[c.target], [typed(dst)]))
+            self.identity.append(str(c))
+        return out
 
-        connections = []
-        for c in ordered_connections(system, feedthrough):
-            src, dst = lookup(c.source, c.output, str(c)), lookup(c.target, c.input, str(c))
-            if src.type != dst.type:
-                raise ExportError(f"{c}: {src.type} output to {dst.type} input")
-            connections.append(ContainerConnection(components[c.source], [typed(src)],
-                                                   components[c.target], [typed(dst)]))
+    def map_parameters(self) -> None:
+        """Every SSV value as a parameter ``component.variable`` of the container."""
+        from fmpy.model_description import ModelVariable
 
-        # the container's value reference i + 1 is its i-th mapped variable; 0 is the time
-        time = ModelVariable(name="time", type="Real", causality="independent", variability="continuous",
-                             description="simulation time")
-        model_variables, mappings, units = [time], {}, {}
-        identity = [f"step={step!r}"]
-        for comp, values in system.parameters.items():
+        for comp, values in self.system.parameters.items():
             for var, value in values.items():
-                v = lookup(comp, var, "parameter")
+                v = self.lookup(comp, var, "parameter")
                 p = ModelVariable(name=f"{comp}.{var}", type=v.type, causality="parameter",
                                   variability="fixed", initial="exact", start=_literal(v.type, value),
                                   description=v.description, unit=v.unit)
-                model_variables.append(p)
-                mappings[p] = [(components[comp], v)]
-                identity.append(f"{p.name}={p.start}")
-        outputs = []
+                self.model_variables.append(p)
+                self.mappings[p] = [(self.components[comp], v)]
+                self.identity.append(f"{p.name}={p.start}")
+
+    def map_outputs(self, signals: Mapping[str, str] | Iterable[str] | None) -> None:
+        from fmpy.model_description import ModelVariable
+
         for out, ref in _signals(signals).items():
             comp, _, var = ref.partition(".")
-            v = lookup(comp, var, f"signal {out!r}")
+            v = self.lookup(comp, var, f"signal {out!r}")
             if v.causality != "output":
                 raise ExportError(f"signal {out!r}: {ref} has causality {v.causality}, not output")
             o = ModelVariable(name=out, type=v.type, causality="output",
                               variability="continuous" if v.type == "Real" else "discrete",
                               initial="calculated", description=f"{ref}: {v.description or ''}".rstrip(": "),
                               unit=v.unit)
-            model_variables.append(o)
-            mappings[o] = [(components[comp], v)]
-            outputs.append(o)
-            identity.append(f"{out}<-{ref}")
-        for name, md in mds.items():
-            identity.append(f"{name}:{md.guid}")
-            for u in md.unitDefinitions:
-                if any(v.unit == u.name for v in model_variables):
-                    units.setdefault(u.name, u)
-        identity += [str(c) for c in ordered_connections(system, feedthrough)]
-        guid = str(uuid.uuid5(_NS, "\n".join(identity)))
+            self.model_variables.append(o)
+            self.mappings[o] = [(self.components[comp], v)]
+            self.outputs.append(o)
+            self.identity.append(f"{out}<-{ref}")
 
-        md = ModelDescription(
-            fmiVersion="2.0", modelName=f"abs_cosim_{system.name}".replace("-", "_"),
-            instantiationToken="{" + guid + "}",
-            description=f"closed loop of the abs-cosim system {system.name} "
-                        f"({', '.join(f'{c}: {m.modelName}' for c, m in mds.items())}) in fmpy's container FMU",
-            generationTool="abs-cosim (cosim.export, fmpy.container_fmu)",
-            variableNamingConvention="structured",
-            defaultExperiment=DefaultExperiment(startTime="0.0", stopTime=repr(float(stop_time)),
-                                                stepSize=repr(float(step))),
-            coSimulation=CoSimulation(modelIdentifier="container_fmu", fixedInternalStepSize=step),
-            unitDefinitions=list(units.values()),
-            modelVariables=model_variables,
-            outputs=[Unknown(variable=o, dependencies=[]) for o in outputs],
-            initialUnknowns=[Unknown(variable=o) for o in outputs],
-        )
-        config = Configuration(parallelDoStep=False, modelDescription=md,
-                               components=list(components.values()), connections=connections,
-                               variableMappings=mappings)
-        out_path = Path(out_path)
-        out_path.parent.mkdir(parents=True, exist_ok=True)
-        # built next to the target, so that the final rename is atomic
-        work = Path(tempfile.mkdtemp(prefix=f".{out_path.name}.", dir=out_path.parent))
-        try:
-            unzipped = work / "unzipped"
-            unzipped.mkdir()
-            create_container_fmu(config, unzipped, work / "fmpy.fmu")
-            # fmpy zips the folder into itself, so its archive holds a stray partial "Container.zip";
-            # zip the folder again, without it and reproducibly (sorted, fixed time stamps)
-            partial = work / "container.fmu"
-            _zip_folder(unzipped, partial)
-            os.replace(partial, out_path)
-        finally:
-            shutil.rmtree(work, ignore_errors=True)
-        return out_path
+    def units(self) -> list:
+        units = {}
+        for name, md in self.mds.items():
+            self.identity.append(f"{name}:{md.guid}")
+            for u in md.unitDefinitions:
+                if any(v.unit == u.name for v in self.model_variables):
+                    units.setdefault(u.name, u)
+        return list(units.values())
+
+
+def _export(system: SystemDescription, out_path, signals, step, stop_time) -> Path:
+    from fmpy.container_fmu.config import Configuration
+    from fmpy.model_description import CoSimulation, DefaultExperiment, ModelDescription, Unknown
+
+    step = system.step if step is None else float(step)
+    if not step > 0:
+        raise ExportError(f"step = {step!r} must be > 0")
+    parts = _Container(system)
+    parts.identity.append(f"step={step!r}")
+    parts.map_parameters()
+    parts.map_outputs(signals)
+    units = parts.units()
+    connections = parts.connections()
+    guid = str(uuid.uuid5(_NS, "\n".join(parts.identity)))
+    md = ModelDescription(
+        fmiVersion="2.0", modelName=f"abs_cosim_{system.name}".replace("-", "_"),
+        instantiationToken="{" + guid + "}",
+        description=f"closed loop of the abs-cosim system {system.name} "
+                    f"({', '.join(f'{c}: {m.modelName}' for c, m in parts.mds.items())}) in fmpy's container FMU",
+        generationTool="abs-cosim (cosim.export, fmpy.container_fmu)",
+        variableNamingConvention="structured",
+        defaultExperiment=DefaultExperiment(startTime="0.0", stopTime=repr(float(stop_time)),
+                                            stepSize=repr(float(step))),
+        coSimulation=CoSimulation(modelIdentifier="container_fmu", fixedInternalStepSize=step),
+        unitDefinitions=units,
+        modelVariables=parts.model_variables,
+        outputs=[Unknown(variable=o, dependencies=[]) for o in parts.outputs],
+        initialUnknowns=[Unknown(variable=o) for o in parts.outputs],
+    )
+    config = Configuration(parallelDoStep=False, modelDescription=md,
+                           components=list(parts.components.values()), connections=connections,
+                           variableMappings=parts.mappings)
+    return _write_fmu(config, Path(out_path))
+
+
+def _write_fmu(config, out_path: Path) -> Path:
+    """The container FMU of ``config`` at ``out_path``, built next to it and renamed (atomic)."""
+    from fmpy.container_fmu.cli import create_container_fmu
+
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix=f".{out_path.name}.", dir=out_path.parent))
+    try:
+        unzipped = work / "unzipped"
+        unzipped.mkdir()
+        create_container_fmu(config, unzipped, work / "fmpy.fmu")
+        # fmpy zips the folder into itself, so its archive holds a stray partial "Container.zip";
+        # zip the folder again, without it and reproducibly (sorted, fixed time stamps)
+        partial = work / "container.fmu"
+        _zip_folder(unzipped, partial)
+        os.replace(partial, out_path)
     finally:
-        if owned:
-            system.cleanup()
+        shutil.rmtree(work, ignore_errors=True)
+    return out_path
 
 
 def _zip_folder(folder: Path, target: Path) -> None:

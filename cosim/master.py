@@ -5,7 +5,7 @@ with the same methods, such as the mock slaves of the tests); *connections* wire
 to an input of another; the *algorithm* says in which order values move; the recorder keeps one row
 per communication point; :class:`Master` is the execution.
 
-Call contract of a slave: ``setup`` -> ``set_values`` (parameters) -> ``enter_initialization`` ->
+Call contract of a slave: ``variables`` (name -> variable with ``type`` and ``causality``), ``setup`` -> ``set_values`` (parameters) -> ``enter_initialization`` ->
 ``exit_initialization`` -> repeated (get outputs, set inputs, ``do_step``) -> ``close``.
 
 Sampling conventions (t_k = t_0 + k h, k an integer step counter; y = outputs, u = inputs):
@@ -25,8 +25,8 @@ Initialization (both): slaves without feedthrough leave initialization first, th
 feedthrough in dependency order, each given its inputs from the outputs already computed. So the
 values at t_0 are consistent and the first step has no delay under either algorithm.
 
-Feedthrough is read from the model description (``ModelStructure/Outputs`` dependencies): an output
-that lists no input dependency has none.
+Feedthrough is read from the model description (:func:`cosim.wiring.feedthrough`); the wiring is
+checked by :func:`cosim.wiring.wiring_problems` before anything runs.
 """
 from __future__ import annotations
 
@@ -131,6 +131,56 @@ class _Port:
         self.in_index: list[int] = []       # positions in the row of the values for the inputs
 
 
+def slave_ports(slaves: Mapping[str, Any], order: Sequence[str], connections: Sequence[Connection]
+                ) -> tuple[dict[str, list[_Port]], list[tuple[str, str]]]:
+    """The batched access of every slave, and the columns of a row: ``time``, then every output of the
+    slaves in ``order`` (by FMI type: Real, Integer, Boolean) as ``slave.output``. Each port's
+    ``in_index`` says where in the row the values for its connected inputs are."""
+    columns: list[tuple[str, str]] = [("time", "Real")]
+    out: dict[str, list[_Port]] = {}
+    position: dict[tuple[str, str], int] = {}
+    for name in order:
+        slave = slaves[name]
+        out[name] = []
+        for kind in TYPES:
+            outputs = [v for v in slave.names("output") if slave.variable(v).type == kind]
+            inputs = [c.input for c in connections if c.target == name and slave.variable(c.input).type == kind]
+            if not outputs and not inputs:
+                continue
+            port = _Port(slave, kind, outputs, inputs)
+            for v in outputs:
+                position[(name, v)] = len(columns)
+                port.out_index.append(len(columns))
+                columns.append((f"{name}.{v}", kind))
+            out[name].append(port)
+    source = {(c.target, c.input): (c.source, c.output) for c in connections}
+    for name, plist in out.items():
+        for port in plist:
+            port.in_index = [position[source[(name, v)]] for v in port.inputs]
+    return out, columns
+
+
+def read(plist: Sequence[_Port], row: list) -> None:
+    """Every output of one slave's ports into ``row``."""
+    for port in plist:
+        if port.get:
+            values = port.get()
+            for i, v in zip(port.out_index, values):
+                row[i] = v
+
+
+def write(plist: Sequence[_Port], row: Sequence) -> None:
+    """Every connected input of one slave's ports from ``row``."""
+    for port in plist:
+        if port.set:
+            port.set([row[i] for i in port.in_index])
+
+
+def records(rows: Sequence[Sequence], columns: Sequence[tuple[str, str]]) -> np.ndarray:
+    """The rows as a structured array, one field per (name, FMI type) column."""
+    return np.array([tuple(r) for r in rows], dtype=[(n, _DTYPES[kind]) for n, kind in columns])
+
+
 class Master:
     """A fixed-step co-simulation of connected slaves.
 
@@ -170,68 +220,25 @@ class Master:
         self.order = self._order()
 
     # -- checks and order -------------------------------------------------------------------------
-    def _variable(self, instance: str, name: str, what: str):
-        if instance not in self.slaves:
-            raise ConfigurationError(f"{what}: no component {instance!r}; components: {', '.join(self.slaves)}")
-        try:
-            return self.slaves[instance].variable(name)
-        except KeyError as error:
-            raise ConfigurationError(f"{what}: {error.args[0]}") from None
-
     def _check(self) -> None:
-        seen = {}
-        for c in self.connections:
-            out = self._variable(c.source, c.output, f"connection {c}")
-            inp = self._variable(c.target, c.input, f"connection {c}")
-            if out.causality != "output":
-                raise ConfigurationError(f"connection {c}: {c.source}.{c.output} has causality {out.causality}, not an output")
-            if inp.causality != "input":
-                raise ConfigurationError(f"connection {c}: {c.target}.{c.input} has causality {inp.causality}, not an input")
-            if out.type != inp.type:
-                raise ConfigurationError(f"connection {c}: type mismatch, {out.type} output to {inp.type} input")
-            if out.type not in TYPES:
-                raise ConfigurationError(f"connection {c}: {out.type} connections are not supported")
-            if (c.target, c.input) in seen:
-                raise ConfigurationError(f"connection {c}: {c.target}.{c.input} is already driven by {seen[(c.target, c.input)]}")
-            seen[(c.target, c.input)] = c
-        for instance, values in self.parameters.items():
-            for name in values:
-                var = self._variable(instance, name, "parameter")
-                if var.causality not in ("parameter", "input"):
-                    raise ConfigurationError(f"parameter {instance}.{name} has causality {var.causality}, which cannot be set")
+        from .wiring import wiring_problems
+
+        components = {name: slave.variables for name, slave in self.slaves.items()}
+        problems = wiring_problems(components, self.connections, self.parameters, TYPES)
         if self.stop_when:
-            var = self._variable(*self.stop_when, "stop condition")
-            if var.type != "Boolean" or var.causality != "output":
-                raise ConfigurationError(f"stop condition {'.'.join(self.stop_when)} must be a Boolean output")
+            instance, name = self.stop_when
+            var = components.get(instance, {}).get(name)
+            if var is None or var.type != "Boolean" or var.causality != "output":
+                problems.append(f"stop condition {instance}.{name} must be a Boolean output")
+        if problems:
+            raise ConfigurationError("; ".join(problems))
 
     def _order(self) -> list[str]:
         return dependency_order({n: s.feedthrough for n, s in self.slaves.items()}, self.connections)
 
     # -- run --------------------------------------------------------------------------------------
     def _ports(self) -> tuple[dict[str, list[_Port]], list[tuple[str, str]]]:
-        columns: list[tuple[str, str]] = [("time", "Real")]
-        ports: dict[str, list[_Port]] = {}
-        position: dict[tuple[str, str], int] = {}
-        for name in self.order:
-            slave = self.slaves[name]
-            ports[name] = []
-            for kind in TYPES:
-                outputs = [v for v in slave.names("output") if slave.variable(v).type == kind]
-                inputs = [c.input for c in self.connections if c.target == name
-                          and slave.variable(c.input).type == kind]
-                if not outputs and not inputs:
-                    continue
-                port = _Port(slave, kind, outputs, inputs)
-                for v in outputs:
-                    position[(name, v)] = len(columns)
-                    port.out_index.append(len(columns))
-                    columns.append((f"{name}.{v}", kind))
-                ports[name].append(port)
-        source = {(c.target, c.input): (c.source, c.output) for c in self.connections}
-        for name, plist in ports.items():
-            for port in plist:
-                port.in_index = [position[source[(name, v)]] for v in port.inputs]
-        return ports, columns
+        return slave_ports(self.slaves, self.order, self.connections)
 
     def _initialize(self, ports, row) -> None:
         for name in self.order:
@@ -242,25 +249,9 @@ class Master:
         for name in self.order:
             slave = self.slaves[name]
             if slave.feedthrough:
-                for port in ports[name]:
-                    if port.set:
-                        port.set([row[i] for i in port.in_index])
+                write(ports[name], row)
             slave.exit_initialization()
-            self._read(ports[name], row)
-
-    @staticmethod
-    def _read(plist, row) -> None:
-        for port in plist:
-            if port.get:
-                values = port.get()
-                for i, v in zip(port.out_index, values):
-                    row[i] = v
-
-    @staticmethod
-    def _write(plist, row) -> None:
-        for port in plist:
-            if port.set:
-                port.set([row[i] for i in port.in_index])
+            read(ports[name], row)
 
     def run(self) -> Result:
         """Initialize, step to the stop time or the stop condition; results up to any failure."""
@@ -294,15 +285,15 @@ class Master:
                     if self.algorithm == "jacobi":
                         for name in everyone:
                             current = name
-                            self._read(ports[name], row)
+                            read(ports[name], row)
                     else:
                         for name in plain:
                             current = name
-                            self._read(ports[name], row)
+                            read(ports[name], row)
                         for name in through:
                             current = name
-                            self._write(ports[name], row)
-                            self._read(ports[name], row)
+                            write(ports[name], row)
+                            read(ports[name], row)
                 rows.append(list(row))
                 if stop_index is not None and row[stop_index]:
                     stopped_by = f"{self.stop_when[0]}.{self.stop_when[1]}"
@@ -315,7 +306,7 @@ class Master:
                     names = plain
                 for name in names:
                     current = name
-                    self._write(ports[name], row)
+                    write(ports[name], row)
                 for name in everyone:
                     current = name
                     steppers[name](t, h)
@@ -325,7 +316,7 @@ class Master:
         except Exception as exc:   # keep what was computed; say who failed and why
             failed = getattr(exc, "instance", current)
             error = str(exc)
-        data = np.array([tuple(r) for r in rows], dtype=[(n, _DTYPES[kind]) for n, kind in columns])
+        data = records(rows, columns)
         logs = {n: list(getattr(s, "log", [])) for n, s in self.slaves.items()}
         return Result(data, error, failed, stopped_by if error is None else "error",
                       _time.perf_counter() - wall, init_time, logs)

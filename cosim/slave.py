@@ -10,6 +10,7 @@ import ctypes
 import shutil
 import tempfile
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
@@ -223,19 +224,12 @@ class FmuSlave:
     def __exit__(self, *exc):
         self.close()
 
-    @property
+    @cached_property
     def feedthrough(self) -> bool:
-        """True when an output depends directly on an input (ModelStructure/Outputs dependencies;
-        an output without a dependencies attribute depends on every input)."""
-        inputs = {v.valueReference for v in self.md.modelVariables if v.causality == "input"}
-        if not inputs:
-            return False
-        for unknown in self.md.outputs:
-            if unknown.dependencies is None:
-                return True
-            if any(d.valueReference in inputs for d in unknown.dependencies):
-                return True
-        return False
+        """True when an output depends directly on an input (:func:`cosim.wiring.feedthrough`)."""
+        from .wiring import feedthrough
+
+        return feedthrough(self.md)
 
     # -- fast batched access ----------------------------------------------------------------------
     def getter(self, kind: str, names: Sequence[str]):

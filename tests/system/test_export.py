@@ -9,6 +9,7 @@ the tests allow 1e-12, far below the one-step delay of Jacobi (measured 4.9 N.m 
 Row k of simulate_fmu and row k of the master are both at t_k = k h: no offset to align.
 """
 import zipfile
+from contextlib import ExitStack
 from pathlib import Path
 
 import numpy as np
@@ -28,18 +29,11 @@ SYSTEMS = ("gsmc-constant", "pid-velocity")
 
 @pytest.fixture(scope="module")
 def systems(fmus):
-    """Name -> (SystemDescription, exported FMU) for the systems under test."""
-    out, made = {}, []
-    try:
-        for name in SYSTEMS:
-            path, _ = pack(name, ROOT / "build" / "ssp", fmu_dir=ROOT / "build" / "fmus")
-            system = read_system(path)
-            made.append(system)
-            out[name] = system
-        yield out
-    finally:
-        for system in made:
-            system.cleanup()
+    """Name -> SystemDescription of the systems under test (cleaned up at the end of the module)."""
+    with ExitStack() as stack:
+        yield {name: stack.enter_context(read_system(pack(name, ROOT / "build" / "ssp",
+                                                          fmu_dir=ROOT / "build" / "fmus")[0]))
+               for name in SYSTEMS}
 
 
 @pytest.fixture(scope="module")

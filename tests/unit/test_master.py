@@ -22,10 +22,10 @@ class MockSlave:
     """A slave with Real ports; ``law(state, inputs) -> outputs`` and ``update(state, inputs) -> state``."""
 
     def __init__(self, inputs, outputs, feedthrough, law, update, state=0.0, booleans=()):
-        self.vars = {n: Var(n, "Real", "input") for n in inputs}
-        self.vars.update({n: Var(n, "Real", "output") for n in outputs})
-        self.vars.update({n: Var(n, "Boolean", "output") for n in booleans})
-        self.vars["stop_at"] = Var("stop_at", "Real", "parameter")
+        self.variables = {n: Var(n, "Real", "input") for n in inputs}
+        self.variables.update({n: Var(n, "Real", "output") for n in outputs})
+        self.variables.update({n: Var(n, "Boolean", "output") for n in booleans})
+        self.variables["stop_at"] = Var("stop_at", "Real", "parameter")
         self.inputs = {n: 0.0 for n in inputs}
         self.outputs, self.booleans = list(outputs), list(booleans)
         self.feedthrough, self.law, self.update = feedthrough, law, update
@@ -34,12 +34,12 @@ class MockSlave:
         self.params = {}
 
     def variable(self, name):
-        if name not in self.vars:
+        if name not in self.variables:
             raise KeyError(f"mock has no variable {name!r}")
-        return self.vars[name]
+        return self.variables[name]
 
     def names(self, causality):
-        return [n for n, v in self.vars.items() if v.causality == causality]
+        return [n for n, v in self.variables.items() if v.causality == causality]
 
     def setup(self, start, stop):
         self.calls.append("setup")
