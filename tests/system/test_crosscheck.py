@@ -6,8 +6,8 @@
 * The references are what the committed command writes: on the platform they were written on
   (same fmpy, numpy, Python, OS, as recorded in each crosscheck.json) ``write`` reproduces every
   file byte for byte; elsewhere that test is skipped and the tolerances apply.
-* The tolerances (``cosim.checks.crosscheck.REL_TOL``) are justified by measurement: the Python cores
-  that the FMUs wrap (equal to the FMUs to 1e-12: tests/test_cosim_fmus.py for the systems; here
+* The tolerances (``cosim.checks.crosscheck_cases.rel_tol``) are justified by measurement: the Python cores
+  that the FMUs wrap (equal to the FMUs to 1e-12: tests/system/test_cosim_fmus.py for the systems; here
   the unperturbed cores are compared with the stored references) are run again with every result
   of math.tanh, exp, expm1 and sqrt moved by one ulp at random - a stand-in for another platform's
   libm - and every case must stay within a tenth of its RelTol (the values were chosen as the
