@@ -238,104 +238,38 @@ def cmd_report(args) -> int:
     return 0
 
 
-def _validate_path(path: Path) -> list[str]:
-    from cosim.ssp import SspError, read_system, validate_folder
-
-    if path.suffix == ".fmu":
-        from fmpy.validation import validate_fmu
-
-        if not path.exists():
-            return [f"{path}: file not found"]
-        try:
-            return [f"{path}: {p}" for p in validate_fmu(str(path))]
-        except Exception as error:  # a file that is not an FMU at all
-            return [f"{path}: {error}"]
-    folder = path.parent if path.suffix == ".ssd" else path
-    if path.suffix == ".ssp":
-        try:
-            system = read_system(path)
-        except SspError as error:
-            return [f"{path}: {error}"]
-        folder = system.folder
-        try:
-            return validate_folder(folder) + _check_wiring(system, path)
-        finally:
-            system.cleanup()
-    if not (folder / "SystemStructure.ssd").exists():
-        return [f"{path}: not an FMU, SSP archive, SSD or SSP folder"]
-    problems = validate_folder(folder)
-    if problems:
-        return problems
-    try:
-        system = read_system(folder)
-    except SspError as error:
-        return [f"{path}: {error}"]
-    return _check_wiring(system, path)
-
-
-def _check_wiring(system, path) -> list[str]:
-    """Connections against the FMUs' model descriptions: variables exist, causality, type."""
-    from fmpy import read_model_description
-
-    problems = []
-    mds = {name: {v.name: v for v in read_model_description(str(fmu)).modelVariables}
-           for name, fmu in system.components.items()}
-    for c in system.connections:
-        for comp, var, causality in ((c.source, c.output, "output"), (c.target, c.input, "input")):
-            if comp not in mds:
-                problems.append(f"{path}: connection {c}: no component {comp!r}")
-            elif var not in mds[comp]:
-                problems.append(f"{path}: connection {c}: {comp} has no variable {var!r}")
-            elif mds[comp][var].causality != causality:
-                problems.append(f"{path}: connection {c}: {comp}.{var} has causality {mds[comp][var].causality}, not {causality}")
-        if c.source in mds and c.target in mds and c.output in mds[c.source] and c.input in mds[c.target]:
-            a, b = mds[c.source][c.output].type, mds[c.target][c.input].type
-            if a != b:
-                problems.append(f"{path}: connection {c}: type mismatch, {a} output to {b} input")
-    for comp, values in system.parameters.items():
-        for var in values:
-            if comp in mds and var not in mds[comp]:
-                problems.append(f"{path}: parameter {comp}.{var}: {comp} has no variable {var!r}")
-    return problems
-
-
 def _validate_engine(args) -> int:
-    """Run each system in libcosim and in our Jacobi master; problems = signals that differ + errors."""
-    try:
-        from cosim.engines import libcosim
-    except ImportError as error:
-        raise UsageError(f"--engine libcosim needs libcosimpy (pip install 'abs-cosim[test]'): {error}") from None
+    """Run each system in libcosim and in our Jacobi master (cosim.checks.engines); print the comparison."""
+    from importlib.util import find_spec
+
+    from cosim.checks.engines import compare_engines, format_comparison
+    from cosim.checks.validate import engine_problems
+
+    if find_spec("libcosimpy") is None:
+        raise UsageError("--engine libcosim needs libcosimpy (pip install 'abs-cosim[test]')")
     if not args.paths:
         raise UsageError("--engine libcosim needs a system: a name such as gsmc-constant or an .ssp path")
     problems = 0
     for item in args.paths:
-        system = _prepare(item, None, None)
-        try:
-            folder = system.folder
-            report = libcosim.compare_engines(folder if folder else item, stop_time=args.stop_time)
-        finally:
-            system.cleanup()
-        print(libcosim.format_comparison(report))
-        if not report["ok"]:
-            differing = [n for n, d in report.get("signals", {}).items() if d.get("max_abs", 0) > report.get("tolerance", 0)]
-            problems += max(1, len(differing)) + len(report.get("errors", []))
+        with _prepare(item, None, None) as system:
+            report = compare_engines(system.folder or item, stop_time=args.stop_time)
+        print(format_comparison(report))
+        problems += engine_problems(report)
     print(f"{problems} problem(s) in {len(args.paths)} system(s)")
     return min(problems, 255)
 
 
 def cmd_validate(args) -> int:
-    from cosim.paths import FMU_DIR, SSP_SOURCES
+    from cosim.checks.validate import default_paths, validate_path
 
     if args.engine == "libcosim":
         return _validate_engine(args)
-    paths = [Path(p) for p in args.paths]
+    paths = [Path(p) for p in args.paths] or default_paths()
     if not paths:
-        paths = sorted(Path(FMU_DIR).glob("*.fmu")) + sorted(p.parent for p in SSP_SOURCES.glob("*/SystemStructure.ssd"))
-        if not paths:
-            raise UsageError("nothing to validate: run 'abs-cosim build' first or name the files")
+        raise UsageError("nothing to validate: run 'abs-cosim build' first or name the files")
     problems = []
     for path in paths:
-        found = _validate_path(path)
+        found = validate_path(path)
         problems += found
         print(f"{'ok' if not found else f'{len(found)} problem(s)'}: {path}")
     for p in problems:

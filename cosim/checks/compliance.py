@@ -108,10 +108,18 @@ def fmpy_validate(fmu_path: str | Path) -> list[str]:
         return [f"fmpy cannot read {path}: {error}"]
 
 
-def check_fmu(fmu_path: str | Path) -> list[str]:
-    """Both FMU checks; each problem prefixed with the tool that found it."""
+def fmutool_installed() -> bool:
+    """Whether fmu-manipulation-toolbox (fmutool) is installed in this interpreter's environment."""
+    from importlib.util import find_spec
+
+    return find_spec("fmu_manipulation_toolbox") is not None
+
+
+def check_fmu(fmu_path: str | Path, fmutool: bool = True) -> list[str]:
+    """Both FMU checks (``fmutool``: False leaves fmutool out); each problem prefixed with the tool
+    that found it."""
     return ([f"fmpy validate: {p}" for p in fmpy_validate(fmu_path)]
-            + [f"fmutool -check: {p}" for p in fmutool_check(fmu_path)])
+            + ([f"fmutool -check: {p}" for p in fmutool_check(fmu_path)] if fmutool else []))
 
 
 def ssp_problems(path: str | Path) -> list[str]:

@@ -6,10 +6,9 @@ the SSV parameter sets and makes the connections; we only step it and record. Re
 every component as ``component.variable`` columns next to ``time``, with the names and types of
 :mod:`cosim.master`'s results, so that the two compare column by column.
 
-API: :func:`simulate` (one libcosim run), :func:`compare_engines` and :func:`format_comparison` (both
-engines on one system), :func:`parameter_problems` (SSV values libcosim did not apply),
-:func:`simulate_libcosim_order` (our FMUs through fmpy in libcosim's order of FMI calls: the
-explanation of every difference).
+API: :func:`simulate` (one libcosim run). Both engines on one system: :mod:`cosim.checks.engines`
+(``compare_engines``, ``format_comparison``, ``parameter_problems``); our FMUs through fmpy in
+libcosim's order of FMI calls: :mod:`cosim.engines.libcosim_order`.
 
 How values are observed:
 
@@ -26,36 +25,8 @@ How values are observed:
   e.g. ``plant.v0 = 19.444444444444443`` (the modelDescription's start is 19.44444444444445),
   ``plant.noise_power = 1e-8`` (start 0), ``reference.mode = velocity`` (start constant).
 
-What libcosim does differently from our master (its source: ``fixed_step_algorithm.cpp``,
-``slave_simulator.cpp``, ``time.hpp``). :func:`simulate_libcosim_order` repeats these calls on our FMUs
-through fmpy and reproduces libcosim bit for bit (max |difference| 0.0, same rows, all eight systems run
-to standstill), so libcosim computes nothing else than our FMUs do and these are the only causes:
-
-1. Initialization. libcosim sets the SSV values, enters initialization mode in every slave, runs N = 3
-   (the number of slaves) rounds of "give each slave the values transferred after the last round, read
-   its outputs", then gives the inputs again, exits initialization in every slave and reads. Our master
-   exits the plant first and gives each component with feedthrough its sources' t_0 outputs. Both give
-   the same t_0 values provided an FMU's outputs in initialization mode follow its parameters and inputs.
-   Until commit 14e6cda they did not (the core was built from the parameters only when leaving
-   initialization): the controller then left initialization with the plant's default outputs
-   (noise_power 0) and, in the velocity systems, the reference's default-mode slip_ref 0.2; measured
-   differences up to 4.9 N.m in the torque (smc-velocity, abs_active flipping at 1.27 s). Since 14e6cda
-   (core built on entering initialization) the controller's and reference's t_0 outputs agree exactly.
-2. The plant's t_0 row. libcosim sets plant.brake_torque during initialization to the controller's t_0
-   torque u_0, and the plant builds its t_0 outputs with that input, so its t_0 brake_torque_applied
-   (= u_0) and normal_force differ from our master's, which leaves the input at its start value 0 (the
-   convention of cosim.master and cosim.engines.core_loop: the t_0 outputs are those of TB = 0). Only those two
-   t_0 cells; the state is the same. Fixed in fmus/: ``RigSlave.make_core`` ignores the input (TB = 0 at t_0).
-3. The clock. libcosim counts integer nanoseconds and gives each FMU t_k = k h_ns / 1e9 and the step
-   t_(k+1) - t_k, computed in doubles, which differs from h = 1e-3 in the last bits. The plant integrates
-   with that step; the loop amplifies the 1e-16 relative difference to at most 4.6e-9 (GPID), 1.7e-9
-   (PID) and 4.1e-13 (SMC/GSMC) over full runs. Fixed in fmus/: the plant takes a step that is a whole
-   number of nanoseconds up to double rounding (1e-3 ns) as that number: exactly h for cosim.master
-   (which passes h), for libcosim and for fmpy.simulate_fmu (which also passes (n+1) h - n h), so the
-   plant's trajectory no longer depends on how a host adds up time.
-
-With fixes 2 and 3, libcosim and our master agree exactly (0.0) in every signal of all eight systems
-run to standstill (tests/test_libcosim.py).
+What libcosim does differently from our master, and why the two now agree exactly: the docstring of
+:mod:`cosim.engines.libcosim_order`, which repeats libcosim's order of FMI calls on our FMUs.
 
 Stepping itself is the same Jacobi: in a step every slave (in parallel, on libcosim's thread pool) is
 given the values transferred after the previous step, steps and is read; then every connection is
@@ -80,27 +51,18 @@ from __future__ import annotations
 
 import csv
 import ctypes
-import math
 import re
 import shutil
 import tempfile
 import time as _time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
 from .. import scenario
 from ..master import Result
-
-#: Agreement required between libcosim and our Jacobi master: max |difference| per signal over every
-#: time point. From the arithmetic: both engines run the same FMU code on the same doubles in the same
-#: order (each FMU computes on one thread at a time), so the numbers must be identical; measured 0.0 on
-#: all eight systems run to standstill once differences 2 and 3 of the module docstring are fixed.
-#: Not TOOLCHAIN's 1e-12: that would let the clock difference (3) pass unnoticed on short runs (measured
-#: 5e-14 to 3.4e-13 at 0.3 s on six of the eight systems, growing to 4.6e-9 by standstill).
-TOLERANCE = 0.0
 
 _LEAKED: list[Any] = []     # executions kept alive after a failure (never free after fmi2Fatal)
 _TYPES = {0: "Real", 1: "Integer", 2: "String", 3: "Boolean"}
@@ -216,15 +178,15 @@ def _variables(execution) -> tuple[dict[str, int], list[_Var]]:
 
 
 def _component_order(system, slaves: dict[str, int]) -> list[str]:
-    """Components in our master's order: those without feedthrough first, then the others, each group
-    in the order of the SSD (so the columns come out in the order of :func:`cosim.run.simulate`'s)."""
+    """Components in our master's order (:func:`cosim.master.dependency_order` of their feedthrough),
+    so the columns come out in the order of :func:`cosim.run.simulate`'s."""
     from fmpy import read_model_description
 
-    through = {}
-    for name, fmu in system.components.items():
-        outputs = read_model_description(str(fmu)).outputs
-        through[name] = any(u.dependencies is None or u.dependencies for u in outputs)
-    order = [n for n in system.components if not through[n]] + [n for n in system.components if through[n]]
+    from ..master import dependency_order
+    from ..wiring import feedthrough
+
+    through = {name: feedthrough(read_model_description(str(fmu))) for name, fmu in system.components.items()}
+    order = dependency_order(through, system.connections)
     return order if set(order) == set(slaves) else sorted(slaves, key=slaves.get)
 
 
@@ -292,22 +254,31 @@ def simulate(ssp_path: str | Path, stop_time: float | None = None,
     if not path.exists():
         raise LibcosimError(f"system not found: {path}")
     if isolate:
-        return _Isolated(path, stop_time, stop_when, step).result()
+        return Isolated(path, stop_time, stop_when, step).result()
     return _run(path, stop_time, stop_when, step)
 
 
-def _run(path: Path, stop_time, stop_when, step) -> LibcosimResult:
-    from libcosimpy.CosimEnums import CosimVariableType
+@dataclass
+class _Loaded:
+    """A system loaded into libcosim: the execution, its slaves and variables, the time grid."""
+
+    execution: Any
+    slaves: dict[str, int]
+    variables: list[_Var]
+    order: list[str]
+    h: float
+    h_ns: int
+    t0: float
+    n_steps: int
+
+
+def _load(path: Path, stop_time, step, log_dir: Path) -> _Loaded:
+    """The execution of ``path`` with a step of whole nanoseconds, from t = 0 to ``stop_time``."""
     from libcosimpy.CosimExecution import CosimExecution
-    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
-    from libcosimpy.CosimObserver import CosimObserver
 
     from ..ssp import read_system
 
-    system = read_system(path)          # the SSD's step and times; the SSP schema check
-    tmp = tempfile.TemporaryDirectory(prefix="abs-cosim-libcosim-")
-    log_dir = Path(tmp.name)
-    try:
+    with read_system(path) as system:          # the SSD's step and times; the SSP schema check
         run_path = _stage(path, system, log_dir) if path.is_dir() or path.suffix == ".ssd" else path
         h = float(step or system.step)
         t0 = system.start_time
@@ -320,22 +291,19 @@ def _run(path: Path, stop_time, stop_when, step) -> LibcosimResult:
         n_steps = int(round((stop - t0) / h))
         if n_steps < 1:
             raise LibcosimError(f"stop time {stop!r} s must be at least one step ({h} s) after the start")
-        log_output_level(CosimLogLevel.ERROR)
-        clock = _time.perf_counter()
         try:
             execution = CosimExecution.from_ssp_file(str(run_path), step_size=h_ns)
         except AssertionError:
             raise LibcosimError(f"libcosim cannot load {path}: {_last_error()}") from None
         slaves, variables = _variables(execution)
-        order = _component_order(system, slaves)
-    finally:
-        system.cleanup()
-    outputs = [v for c in order for kind in ("Real", "Integer", "Boolean")
-               for v in variables if v.component == c and v.causality == "output" and v.type == kind]
-    booleans = [v for v in outputs if v.type == "Boolean"]
-    stop_key = f"{stop_when[0]}.{stop_when[1]}" if stop_when else None
-    if stop_key not in {f"{v.component}.{v.name}" for v in booleans}:
-        stop_key = None
+        return _Loaded(execution, slaves, variables, _component_order(system, slaves), h, h_ns, t0, n_steps)
+
+
+def _observers(execution, outputs: list[_Var], booleans: list[_Var], log_dir: Path):
+    """(time series, last value, file observer or None) added to ``execution``; the time series of
+    every Real and Integer output started."""
+    from libcosimpy.CosimEnums import CosimVariableType
+    from libcosimpy.CosimObserver import CosimObserver
 
     series = CosimObserver.create_time_series()
     last = CosimObserver.create_last_value()
@@ -346,86 +314,143 @@ def _run(path: Path, stop_time, stop_when, step) -> LibcosimResult:
     for observer in (series, last, files):
         if observer is not None and not execution.add_observer(observer):
             raise LibcosimError(f"cannot add an observer to libcosim's execution: {_last_error()}")
-    observer = None      # only ``files`` may keep the file observer alive (see below)
     for v in outputs:
         if v.type != "Boolean":
             kind = CosimVariableType.REAL if v.type == "Real" else CosimVariableType.INTEGER
             if not series.start_time_series(v.slave, v.ref, kind):
                 raise LibcosimError(f"cannot observe {v.component}.{v.name}: {_last_error()}")
-    bool_groups = [(slaves[c], [v for v in booleans if v.component == c]) for c in dict.fromkeys(v.component for v in booleans)]
+    return series, last, files
 
-    bool_rows: list[dict[str, bool]] = []      # read after step k (k = 1, 2, ...)
-    error = None
-    stopped_by = "stop time"
-    k = 0
-    init_time = wall = 0.0
-    started = clock
-    try:
-        while k < n_steps:
-            ok = execution.step(1)
-            if k == 0:       # the C API initializes inside the first step
-                init_time = _time.perf_counter() - clock
-                started = _time.perf_counter()
-            if not ok:
-                error = f"libcosim failed in the step from t = {t0 + k * h:.6g} s: {_last_error().strip()}"
-                break
-            k += 1
-            row = {}
-            for index, group in bool_groups:
-                got = last.last_boolean_values(index, [v.ref for v in group])
-                row.update((f"{v.component}.{v.name}", bool(x)) for v, x in zip(group, got))
-            bool_rows.append(row)
-            if stop_key and row[stop_key]:
-                stopped_by = stop_key
-                break
-        wall = _time.perf_counter() - started
-        columns, rows = _collect(series, outputs, k + 1, h_ns, allow_empty=error is not None)
-        parameters = _read_parameters(last, slaves, variables) if k else {}
-    except BaseException:
-        _LEAKED.append((execution, series, last, files, tmp))
-        raise
-    file_values: dict[int, dict[str, bool]] = {}
-    if error is not None:
-        # never free the FMU instances after a failure: one may have reported fmi2Fatal (pythonfmu
-        # releases its objects twice then); libcosim does not say which status it saw
-        _LEAKED.append((execution, series, last, files, tmp))
-        if booleans and rows:
-            error += "; the Boolean outputs at t_0 are unknown after a failure and reported as False"
-    else:
-        del execution, files      # the file observer writes its CSV when the execution is destroyed
-        for comp in {v.component for v in booleans}:
-            names = [v.name for v in booleans if v.component == comp]
-            for step_no, values in _read_booleans(log_dir / "csv", comp, names).items():
-                file_values.setdefault(step_no, {}).update((f"{comp}.{n}", x) for n, x in values.items())
-        tmp.cleanup()
+
+@dataclass
+class _Stepped:
+    """What stepping produced: steps completed, the Booleans read after each, how it ended, times."""
+
+    k: int = 0
+    bool_rows: list[dict[str, bool]] = field(default_factory=list)     # read after step k = 1, 2, ...
+    error: str | None = None
+    stopped_by: str = "stop time"
+    init_time: float = 0.0
+    wall: float = 0.0
+
+
+def _step(loaded: _Loaded, last, booleans: list[_Var], stop_key: str | None) -> _Stepped:
+    """Step to the stop time, to ``stop_key`` true or to a failed step, reading the Booleans after each."""
+    groups = [(loaded.slaves[c], [v for v in booleans if v.component == c])
+              for c in dict.fromkeys(v.component for v in booleans)]
+    out = _Stepped()
+    clock = started = _time.perf_counter()
+    while out.k < loaded.n_steps:
+        ok = loaded.execution.step(1)
+        if out.k == 0:       # the C API initializes inside the first step
+            out.init_time = _time.perf_counter() - clock
+            started = _time.perf_counter()
+        if not ok:
+            out.error = (f"libcosim failed in the step from t = {loaded.t0 + out.k * loaded.h:.6g} s: "
+                         f"{_last_error().strip()}")
+            break
+        out.k += 1
+        row = {}
+        for index, group in groups:
+            got = last.last_boolean_values(index, [v.ref for v in group])
+            row.update((f"{v.component}.{v.name}", bool(x)) for v, x in zip(group, got))
+        out.bool_rows.append(row)
+        if stop_key and row[stop_key]:
+            out.stopped_by = stop_key
+            break
+    out.wall = _time.perf_counter() - started
+    return out
+
+
+def _boolean_columns(booleans: list[_Var], stepped: _Stepped, file_values: dict[int, dict[str, bool]],
+                     rows: int) -> dict[str, np.ndarray]:
+    """Each Boolean output: t_0 from the file observer, then the last-value readings (which must agree
+    with the file where it has them)."""
+    columns = {}
     for v in booleans:
         name = f"{v.component}.{v.name}"
-        later = [r[name] for r in bool_rows][: max(rows - 1, 0)]
-        if error is None:
+        later = [r[name] for r in stepped.bool_rows][: max(rows - 1, 0)]
+        if stepped.error is None:
             if name not in file_values.get(0, {}):
                 raise LibcosimError(f"{name}: libcosim's file observer recorded no value at t_0")
             for step_no in range(1, rows):
                 if step_no in file_values and file_values[step_no][name] != later[step_no - 1]:
                     raise LibcosimError(f"{name}: libcosim's file and last-value observers disagree at step {step_no}")
         columns[name] = np.array(([file_values.get(0, {}).get(name, False)] if rows else []) + later, dtype=np.bool_)
-    dtype = [("time", np.float64)] + [(f"{v.component}.{v.name}", _DTYPES[v.type]) for v in outputs]
-    data = np.zeros(rows, dtype=dtype)
-    data["time"] = t0 + np.arange(rows) * h
-    for v in outputs:
-        data[f"{v.component}.{v.name}"] = columns[f"{v.component}.{v.name}"]
-    if stop_key and error is None and rows:      # already true at t_0: one row, as our master
-        hits = np.flatnonzero(data[stop_key])
-        if len(hits) and hits[0] < rows - 1:
-            data, stopped_by = data[: hits[0] + 1], stop_key
+    return columns
+
+
+def _file_booleans(log_dir: Path, booleans: list[_Var]) -> dict[int, dict[str, bool]]:
+    """step number -> {component.variable: value} of every Boolean output from the file observer."""
+    file_values: dict[int, dict[str, bool]] = {}
+    for comp in {v.component for v in booleans}:
+        names = [v.name for v in booleans if v.component == comp]
+        for step_no, values in _read_booleans(log_dir / "csv", comp, names).items():
+            file_values.setdefault(step_no, {}).update((f"{comp}.{n}", x) for n, x in values.items())
+    return file_values
+
+
+def _run(path: Path, stop_time, stop_when, step) -> LibcosimResult:
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+
+    tmp = tempfile.TemporaryDirectory(prefix="abs-cosim-libcosim-")
+    log_dir = Path(tmp.name)
+    log_output_level(CosimLogLevel.ERROR)
+    loaded = _load(path, stop_time, step, log_dir)
+    outputs = [v for c in loaded.order for kind in ("Real", "Integer", "Boolean")
+               for v in loaded.variables if v.component == c and v.causality == "output" and v.type == kind]
+    booleans = [v for v in outputs if v.type == "Boolean"]
+    stop_key = f"{stop_when[0]}.{stop_when[1]}" if stop_when else None
+    if stop_key not in {f"{v.component}.{v.name}" for v in booleans}:
+        stop_key = None
+    series, last, files = _observers(loaded.execution, outputs, booleans, log_dir)
+    try:
+        stepped = _step(loaded, last, booleans, stop_key)
+        columns, rows = _collect(series, outputs, stepped.k + 1, loaded.h_ns, allow_empty=stepped.error is not None)
+        parameters = _read_parameters(last, loaded.slaves, loaded.variables) if stepped.k else {}
+    except BaseException:
+        _LEAKED.append((loaded, series, last, files, tmp))
+        raise
+    file_values: dict[int, dict[str, bool]] = {}
+    error = stepped.error
+    if error is not None:
+        # never free the FMU instances after a failure: one may have reported fmi2Fatal (pythonfmu
+        # releases its objects twice then); libcosim does not say which status it saw
+        _LEAKED.append((loaded, series, last, files, tmp))
+        if booleans and rows:
+            error += "; the Boolean outputs at t_0 are unknown after a failure and reported as False"
+    else:
+        loaded.execution = None
+        del files      # the file observer writes its CSV when the execution is destroyed
+        file_values = _file_booleans(log_dir, booleans)
+        tmp.cleanup()
+    columns.update(_boolean_columns(booleans, stepped, file_values, rows))
+    data, stopped_by = _table(columns, outputs, rows, loaded, stop_key if error is None else None, stepped.stopped_by)
     failed = None
     if error:
         match = re.search(r"Simulation error: ([^:\s]+):", error)
-        failed = match.group(1) if match and match.group(1) in slaves else None
-    return LibcosimResult(data, error, failed, "error" if error else stopped_by, wall, init_time, {},
-                          parameters, h_ns)
+        failed = match.group(1) if match and match.group(1) in loaded.slaves else None
+    return LibcosimResult(data, error, failed, "error" if error else stopped_by, stepped.wall, stepped.init_time,
+                          {}, parameters, loaded.h_ns)
 
 
-class _Isolated:
+def _table(columns: dict[str, np.ndarray], outputs: list[_Var], rows: int, loaded: _Loaded,
+           stop_key: str | None, stopped_by: str) -> tuple[np.ndarray, str]:
+    """The result table (``time`` = t_0 + k h, then every output), cut at the first row where
+    ``stop_key`` is true (already true at t_0: one row, as our master)."""
+    dtype = [("time", np.float64)] + [(f"{v.component}.{v.name}", _DTYPES[v.type]) for v in outputs]
+    data = np.zeros(rows, dtype=dtype)
+    data["time"] = loaded.t0 + np.arange(rows) * loaded.h
+    for v in outputs:
+        data[f"{v.component}.{v.name}"] = columns[f"{v.component}.{v.name}"]
+    if stop_key and rows:
+        hits = np.flatnonzero(data[stop_key])
+        if len(hits) and hits[0] < rows - 1:
+            data, stopped_by = data[: hits[0] + 1], stop_key
+    return data, stopped_by
+
+
+class Isolated:
     """:func:`_run` in a child process (``python -m cosim.engines.libcosim``), started at once; :meth:`result`
     waits for it. The result comes back as files in a temporary folder."""
 
@@ -489,7 +514,7 @@ class _Isolated:
 
 
 def _child(argv: list[str]) -> None:
-    """Entry of the child process of :class:`_Isolated`: run, write the result, leave at once."""
+    """Entry of the child process of :class:`Isolated`: run, write the result, leave at once."""
     import json
     import os
 
@@ -506,7 +531,8 @@ def _child(argv: list[str]) -> None:
     (out / "result.json.partial").write_text(json.dumps(meta))
     os.replace(out / "result.json.partial", out / "result.json")
     # skip the interpreter's shutdown: executions kept after a failure must not be freed, and a process
-    # that loaded numpy-using pythonfmu FMUs can abort at exit (TOOLCHAIN.md)
+    # that loaded numpy-using pythonfmu 0.7.0 FMUs can abort at exit: its library-unload destructor
+    # touches interpreter state the C++ runtime has already freed ("corrupted double-linked list", SIGABRT)
     os._exit(0)
 
 
@@ -556,263 +582,6 @@ def _read_parameters(last, slaves: dict[str, int], variables: list[_Var]) -> dic
                 values[v.name] = x.decode() if isinstance(x, bytes) else (bool(x) if kind == "Boolean" else x)
         out[comp] = values
     return out
-
-
-def parameter_problems(result: LibcosimResult, expected: Mapping[str, Mapping[str, Any]]) -> list[str]:
-    """Where the parameters libcosim applied (read back from the FMUs) differ from ``expected``
-    (component -> {variable: value}, e.g. ``read_system(path).parameters``, the SSV values)."""
-    problems = []
-    for comp, values in expected.items():
-        got = result.parameters.get(comp)
-        if got is None:
-            problems.append(f"{comp}: no parameters read back from libcosim")
-            continue
-        for name, value in values.items():
-            if name not in got:
-                problems.append(f"{comp}.{name}: not a parameter libcosim reports")
-            elif isinstance(value, float) or isinstance(got[name], float):
-                if not (float(got[name]) == float(value)):
-                    problems.append(f"{comp}.{name} = {got[name]!r} in libcosim, {value!r} in the SSV")
-            elif got[name] != value:
-                problems.append(f"{comp}.{name} = {got[name]!r} in libcosim, {value!r} in the SSV")
-    return problems
-
-
-# -- libcosim's order of FMI calls, on our FMUs through fmpy ---------------------------------------
-def simulate_libcosim_order(system, stop_time: float | None = None,
-                            stop_when: tuple[str, str] | None = scenario.STOP_WHEN,
-                            clock: str = "libcosim") -> Result:
-    """Our FMUs, driven through fmpy (:class:`cosim.slave.FmuSlave`) in exactly libcosim 0.11.2's order of
-    FMI calls (``fixed_step_algorithm::initialize``/``do_step``, ``slave_simulator``): the evidence that
-    libcosim computes nothing else than our FMUs do, and that any difference to our master comes from
-    this order (the initialization; the stepping is the same Jacobi).
-
-    Every slave: parameters, setup, enter initialization, read outputs. Then N rounds (N = number of
-    slaves): every slave is given the inputs transferred after the previous round (none in the first)
-    and read, then every connection is transferred. Then every slave is given its inputs, leaves
-    initialization and is read (the t_0 row); transfer. Each step: every slave is given its inputs,
-    steps, is read; transfer. ``system`` is a :class:`cosim.ssp.SystemDescription`.
-
-    ``clock``: "libcosim" gives each FMU the times libcosim gives (t_k = k h_ns / 1e9 and the step
-    t_(k+1) - t_k, in doubles, which differs from h in the last bits); "master" gives t_0 + k h and h,
-    as our master does.
-    """
-    if clock not in ("libcosim", "master"):
-        raise ValueError(f"clock {clock!r}: choose 'libcosim' or 'master'")
-    from ..master import _DTYPES as types
-    from ..slave import FmuSlave
-
-    h = system.step
-    h_ns, t0_ns = int(round(h * 1e9)), int(round(system.start_time * 1e9))
-    stop = float(stop_time if stop_time is not None else system.stop_time)
-    n_steps = int(round((stop - system.start_time) / h))
-    slaves: dict[str, FmuSlave] = {}
-    rows: list[list[Any]] = []
-    error = failed = None
-    stopped_by = "stop time"
-    try:
-        for name, fmu in system.components.items():
-            slaves[name] = FmuSlave(fmu, name)
-        order = [n for n, s in slaves.items() if not s.feedthrough] + [n for n, s in slaves.items() if s.feedthrough]
-        columns = [("time", "Real")]
-        gets, sets = {}, {}
-        for name in order:
-            s = slaves[name]
-            gets[name] = []
-            for kind in ("Real", "Integer", "Boolean"):
-                outs = [v for v in s.names("output") if s.variable(v).type == kind]
-                if outs:
-                    gets[name].append((s.getter(kind, outs), len(columns)))
-                    columns += [(f"{name}.{v}", kind) for v in outs]
-        where = {c: i for i, (c, _) in enumerate(columns)}
-        for name in order:
-            s = slaves[name]
-            sets[name] = []
-            for kind in ("Real", "Integer", "Boolean"):
-                conns = [c for c in system.connections if c.target == name and s.variable(c.input).type == kind]
-                if conns:
-                    sets[name].append((s.setter(kind, [c.input for c in conns]),
-                                       [where[f"{c.source}.{c.output}"] for c in conns]))
-        if stop_when and f"{stop_when[0]}.{stop_when[1]}" not in where:
-            stop_when = None
-        stop_index = where[f"{stop_when[0]}.{stop_when[1]}"] if stop_when else None
-        row: list[Any] = [0.0] * len(columns)
-        pending: list[Any] | None = None     # the values transferred last (None: nothing transferred yet)
-
-        def read(name):
-            for get, first in gets[name]:
-                values = get()
-                row[first:first + len(values)] = values
-
-        def give(name):
-            if pending is not None:
-                for set_, index in sets[name]:
-                    set_([pending[i] for i in index])
-
-        for name in order:
-            s = slaves[name]
-            s.set_values(system.parameters.get(name, {}))
-            s.setup(system.start_time, stop)
-            s.enter_initialization()
-            read(name)
-        for _ in range(len(slaves)):
-            for name in order:
-                give(name)
-                read(name)
-            pending = list(row)
-        for name in order:
-            give(name)
-            slaves[name].exit_initialization()
-            read(name)
-        pending = list(row)
-        steppers = {n: slaves[n].stepper() for n in order}
-        k = 0
-        while True:
-            row[0] = system.start_time + k * h
-            rows.append(list(row))
-            if stop_index is not None and row[stop_index]:
-                stopped_by = f"{stop_when[0]}.{stop_when[1]}"
-                break
-            if k >= n_steps:
-                break
-            # libcosim's clock counts integer nanoseconds; an FMU is given t_k = k h_ns / 1e9 and the step
-            # t_(k+1) - t_k, both as doubles (libcosim's time.hpp: to_double_time_point, to_double_duration)
-            if clock == "libcosim":
-                t = (t0_ns + k * h_ns) / 1e9
-                dt = (t0_ns + (k + 1) * h_ns) / 1e9 - t
-            else:
-                t, dt = system.start_time + k * h, h
-            for name in order:
-                give(name)
-                steppers[name](t, dt)
-                read(name)
-            pending = list(row)
-            k += 1
-    except Exception as exc:
-        failed, error = getattr(exc, "instance", None), str(exc)
-    finally:
-        for s in slaves.values():
-            s.close()
-    data = np.array([tuple(r) for r in rows], dtype=[(n, types[kind]) for n, kind in columns])
-    return Result(data, error, failed, stopped_by if error is None else "error")
-
-
-def _differences(a: np.ndarray, b: np.ndarray) -> dict[str, dict[str, Any]]:
-    """Per signal of ``b`` also in ``a``: max |a - b| over the common rows, first row and time where
-    they differ, difference at t_0."""
-    n = min(len(a), len(b))
-    out: dict[str, dict[str, Any]] = {}
-    for name in [c for c in b.dtype.names if c in a.dtype.names]:
-        x = a[name][:n].astype(np.float64)
-        y = b[name][:n].astype(np.float64)
-        with np.errstate(invalid="ignore"):
-            d = np.abs(x - y)
-        d = np.where(np.isnan(x) & np.isnan(y), 0.0, d)
-        d = np.where(np.isnan(d), math.inf, d)
-        nz = np.flatnonzero(d > 0)
-        out[name] = {"max_abs": float(d.max()) if n else 0.0,
-                     "first_index": int(nz[0]) if len(nz) else None,
-                     "first_time": float(b["time"][nz[0]]) if len(nz) else None,
-                     "max_abs_t0": float(d[0]) if n else 0.0}
-    return out
-
-
-# -- comparison ---------------------------------------------------------------------------------
-def compare_engines(ssp_path: str | Path, stop_time: float | None = None,
-                    tolerance: float = TOLERANCE, explain: bool = True) -> dict[str, Any]:
-    """Run ``ssp_path`` in libcosim and in our Jacobi master and compare every recorded signal.
-
-    Rows are aligned on the step number k (both engines stamp t_k = t_0 + k h; libcosim's integer
-    nanoseconds are checked to be k h). With ``explain``, the system is also run by
-    :func:`simulate_libcosim_order` (our FMUs in libcosim's order of FMI calls), which must reproduce
-    libcosim exactly; where libcosim and our master differ, that says the difference is the order of
-    the calls (initialization) or libcosim's clock, not the arithmetic. libcosim runs in a child process
-    (:func:`simulate`'s ``isolate``) while this process runs the other two.
-
-    Returns a report (a dict; :func:`format_comparison` prints it): ``system``, ``rows`` (compared),
-    ``rows_libcosim``, ``rows_master``, ``stopped_by`` {engine: reason}, ``signals`` {name: {"max_abs",
-    "first_index", "first_time" (first row/time where they differ, None if never), "max_abs_t0"}},
-    ``max_abs`` and ``worst`` (over all signals), ``initial_differences`` (signals differing at t_0),
-    ``parameter_problems`` (SSV values libcosim did not apply), ``missing`` (columns of one engine only),
-    ``errors`` {engine: message}, ``wall_time`` {engine: s}, ``tolerance``, ``ok`` (same rows, same stop,
-    no missing column, parameters applied, no error, every signal within ``tolerance``) and, with
-    ``explain``, ``order_max_abs`` (max |libcosim - libcosim order emulated on fmpy| over all signals)
-    and ``explained`` (that is 0 and the emulation stopped at the same row).
-    """
-    from ..run import simulate as simulate_master
-    from ..ssp import read_system
-
-    path = Path(ssp_path)
-    system = read_system(path)
-    try:
-        expected = system.parameters
-        stop = stop_time if stop_time is not None else system.stop_time
-        child = _Isolated(path, stop, scenario.STOP_WHEN, None)      # libcosim runs meanwhile
-        try:
-            ours = simulate_master(system, "jacobi", stop_time=stop)
-            emulated = simulate_libcosim_order(system, stop_time=stop) if explain else None
-        finally:
-            lc = child.result()
-    finally:
-        system.cleanup()
-    a, b = lc.data, ours.data
-    missing = sorted(set(a.dtype.names) ^ set(b.dtype.names))
-    signals = _differences(a, b)
-    worst = max(signals, key=lambda s: signals[s]["max_abs"]) if signals else None
-    errors = {e: r.error for e, r in (("libcosim", lc), ("master", ours), ("libcosim order", emulated))
-              if r is not None and r.error}
-    param = parameter_problems(lc, expected)
-    max_abs = signals[worst]["max_abs"] if worst else 0.0
-    report = {
-        "system": system.name, "path": str(path), "rows": min(len(a), len(b)),
-        "rows_libcosim": len(a), "rows_master": len(b),
-        "stopped_by": {"libcosim": lc.stopped_by, "master": ours.stopped_by},
-        "signals": signals, "max_abs": max_abs, "worst": worst,
-        "initial_differences": sorted(s for s, v in signals.items() if v["max_abs_t0"] > 0),
-        "parameter_problems": param, "tolerance": tolerance, "missing": missing, "errors": errors,
-        "wall_time": {"libcosim": lc.wall_time + lc.init_time, "master": ours.wall_time + ours.init_time},
-        "parameters_libcosim": lc.parameters,
-    }
-    report["ok"] = bool(len(a) == len(b) and lc.stopped_by == ours.stopped_by and not missing and not param
-                        and not errors and max_abs <= tolerance)
-    if emulated is not None:
-        order = _differences(a, emulated.data)
-        report["order_max_abs"] = max((v["max_abs"] for v in order.values()), default=0.0)
-        report["order_signals"] = order
-        report["explained"] = bool(len(emulated.data) == len(a) and report["order_max_abs"] == 0.0
-                                   and set(emulated.data.dtype.names) == set(a.dtype.names))
-    return report
-
-
-def format_comparison(report: Mapping[str, Any], all_signals: bool = False) -> str:
-    """A readable summary of :func:`compare_engines`'s report: verdict, rows, stop, the worst signals."""
-    lines = [f"{report['system']}: libcosim vs our Jacobi master: "
-             f"{'AGREE' if report['ok'] else 'DIFFER'} (tolerance {report['tolerance']:g}; "
-             f"max |difference| {report['max_abs']:.3g}{' in ' + report['worst'] if report['worst'] else ''})",
-             f"  rows: {report['rows_libcosim']} libcosim, {report['rows_master']} master; stopped by "
-             f"{report['stopped_by']['libcosim']} / {report['stopped_by']['master']}; "
-             f"wall {report['wall_time']['libcosim']:.2f} s / {report['wall_time']['master']:.2f} s"]
-    for engine, message in report["errors"].items():
-        lines.append(f"  {engine} failed: {message}")
-    for p in report["parameter_problems"]:
-        lines.append(f"  parameter not applied by libcosim: {p}")
-    if report["missing"]:
-        lines.append(f"  signals recorded by one engine only: {', '.join(report['missing'])}")
-    if report["initial_differences"]:
-        lines.append(f"  differ at t_0: {', '.join(report['initial_differences'])}")
-    if "explained" in report:
-        lines.append(f"  our FMUs in libcosim's order of FMI calls (fmpy) vs libcosim: max |difference| "
-                     f"{report['order_max_abs']:.3g}" + (": libcosim computes exactly what our FMUs do; any "
-                     "difference above comes from the order of the calls (initialization, clock)" if report["explained"]
-                     else ": NOT explained by the order of the calls"))
-    ranked = sorted(report["signals"].items(), key=lambda kv: -kv[1]["max_abs"])
-    shown = ranked if all_signals else [kv for kv in ranked if kv[1]["max_abs"] > 0][:8]
-    for name, s in shown:
-        where = f" (first at t = {s['first_time']:.4g} s)" if s["first_time"] is not None else ""
-        lines.append(f"  {name:36s} {s['max_abs']:.3g}{where}")
-    if not all_signals and not shown:
-        lines.append(f"  all {len(ranked)} signals identical at every point")
-    return "\n".join(lines)
 
 
 if __name__ == "__main__":

@@ -1,14 +1,14 @@
 """libcosim (Open Simulation Platform, via libcosimpy) runs every packed system and gives our numbers.
 
 Expected values: our own Jacobi master (``cosim.run.simulate``) on the same ``.ssp``, and our FMUs
-driven through fmpy in libcosim's order of FMI calls (``cosim.engines.libcosim.simulate_libcosim_order``, built
-from libcosim 0.11.2's source). Both engines call the same FMU code on the same doubles, so the
-agreement asked for is exact (``cosim.engines.libcosim.TOLERANCE`` = 0; its comment says why not 1e-12):
+driven through fmpy in libcosim's order of FMI calls (``cosim.engines.libcosim_order.simulate_libcosim_order``,
+built from libcosim 0.11.2's source). Both engines call the same FMU code on the same doubles, so the
+agreement asked for is exact (``cosim.checks.engines.TOLERANCE`` = 0; its comment says why not 1e-12):
 
 * libcosim = our FMUs in libcosim's call order, exactly, on all eight systems (0.3 s each) and on one
   run to standstill - this holds now and says what libcosim computes;
 * libcosim = our Jacobi master, exactly, on all eight systems and to standstill. This needed two
-  fixes in fmus/ (cosim/libcosim.py's docstring): the plant builds its t_0 outputs with TB = 0
+  fixes in fmus/ (the docstring of cosim.engines.libcosim_order): the plant builds its t_0 outputs with TB = 0
   whatever input a host sets during initialization (libcosim sets the controller's first torque), and
   it takes a step that is a whole number of nanoseconds up to double rounding as that number
   (libcosim's nanosecond clock passes t_(k+1) - t_k, a few ulps off h).
@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cosim.checks import engines
 from cosim.engines import libcosim
 from cosim import registry, scenario
 from cosim.ssp import pack, read_system
@@ -46,7 +47,7 @@ def packed(fmus):
 def report(packed, name, stop=SHORT):
     key = (name, stop)
     if key not in _reports:
-        _reports[key] = libcosim.compare_engines(packed[name], stop_time=stop)
+        _reports[key] = engines.compare_engines(packed[name], stop_time=stop)
     return _reports[key]
 
 
@@ -95,7 +96,7 @@ def test_ssv_values_differ_from_the_fmu_start_values(fmus):
 @pytest.mark.parametrize("name", NAMES)
 def test_libcosim_equals_our_jacobi_master(packed, name):
     r = report(packed, name)
-    assert r["ok"], libcosim.format_comparison(r)
+    assert r["ok"], engines.format_comparison(r)
 
 
 def test_full_run_to_standstill(packed):
@@ -110,7 +111,7 @@ def test_full_run_to_standstill(packed):
 
 def test_full_run_equals_our_jacobi_master(packed):
     r = report(packed, FULL, stop=None)
-    assert r["ok"], libcosim.format_comparison(r)
+    assert r["ok"], engines.format_comparison(r)
 
 
 def test_libcosim_result_layout(packed):
@@ -118,11 +119,8 @@ def test_libcosim_result_layout(packed):
     from cosim.run import simulate
 
     lc = libcosim.simulate(packed["pid-velocity"], stop_time=0.01)
-    system = read_system(packed["pid-velocity"])
-    try:
+    with read_system(packed["pid-velocity"]) as system:
         ours = simulate(system, "jacobi", stop_time=0.01)
-    finally:
-        system.cleanup()
     assert lc.data.dtype == ours.data.dtype
     assert np.array_equal(lc.data["time"], ours.data["time"])
     assert lc.step_ns == 1_000_000
@@ -130,7 +128,7 @@ def test_libcosim_result_layout(packed):
 
 
 def test_format_comparison(packed):
-    text = libcosim.format_comparison(report(packed, "smc-constant"))
+    text = engines.format_comparison(report(packed, "smc-constant"))
     assert text.startswith("smc-constant: libcosim vs our Jacobi master: ")
     assert "libcosim's order of FMI calls" in text
 
