@@ -183,3 +183,13 @@ def test_parse_success_requires_both_checkers():
     without_semantic = "\n".join(line for line in CLEAN.splitlines() if "semantic" not in line.lower())
     problems = compliance.parse_fmutool_output(without_semantic, 0)
     assert len(problems) == 1 and "No semantic error" in problems[0]
+
+
+def test_validate_runs_the_compliance_checks(broken_fmu, tmp_path):
+    """``abs-cosim validate`` (cosim.checks.validate) reports what both FMU checkers find."""
+    from cosim.checks import validate
+
+    problems = validate.validate_path(broken_fmu)
+    assert any(p.startswith(f"{broken_fmu}: fmpy validate: ") for p in problems)
+    assert any(p.startswith(f"{broken_fmu}: fmutool -check: ") for p in problems) == compliance.fmutool_installed()
+    assert validate.validate_path(tmp_path) == [f"{tmp_path}: not an FMU, SSP archive, SSD or SSP folder"]

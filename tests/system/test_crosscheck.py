@@ -244,3 +244,26 @@ def test_tolerances_detect_small_model_changes():
         for change in changes:
             problems, dev = deviation(case, core_result(case, ref, inputs, change), ref)
             assert problems or dev > case.rel_tol, (case.name, change, dev)
+
+
+def test_a_case_not_in_the_tables_gets_the_stated_default(monkeypatch):
+    """Cases and tolerances follow cosim.registry: a new system or FMU is no KeyError."""
+    from cosim.checks import crosscheck_cases as cc
+
+    monkeypatch.setitem(registry.CONTROLLERS, "new", registry.Controller("new", "NEW", "NewController", object, False))
+    monkeypatch.setitem(registry.SYSTEMS, "new-velocity", ("new", "velocity"))
+    monkeypatch.setitem(registry.SYSTEMS, "new-constant", ("new", "constant"))
+    monkeypatch.setitem(registry.SYSTEMS, "new-wavy", ("new", "wavy"))
+    found = {c.name: c for c in crosscheck.cases()}
+    assert found["new-velocity"].outputs == cc.SYSTEM_SIGNALS
+    assert found["new-velocity"].rel_tol == cc.DEFAULT_SYSTEM_REL_TOL == 1e-3
+    assert found["new-wavy"].rel_tol == cc.DEFAULT_SYSTEM_REL_TOL
+    assert found["new-constant"].rel_tol == 1e-7
+    assert found["NewController"].rel_tol == cc.DEFAULT_FMU_REL_TOL == 1e-9
+    assert found["NewController"].source_system == "new-velocity"
+    # the committed cases keep their measured tolerances
+    assert {n: c.rel_tol for n, c in CASES.items()} == {
+        "AbsRig": 1e-9, "AbsRig-options": 1e-9, "SlipReference": 1e-5,
+        "PidController": 1e-9, "GrayPidController": 1e-9, "SmcController": 1e-9, "GraySmcController": 1e-9,
+        "pid-constant": 1e-7, "gpid-constant": 1e-7, "smc-constant": 1e-7, "gsmc-constant": 1e-7,
+        "pid-velocity": 1e-4, "gpid-velocity": 1e-3, "smc-velocity": 1e-5, "gsmc-velocity": 1e-5}

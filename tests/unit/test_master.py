@@ -170,3 +170,36 @@ def test_connection_errors_name_the_variable():
     with pytest.raises(ConfigurationError, match="algebraic loop"):
         Master({"a": ctrl, "b": MockSlave(["y"], ["u"], True, lambda x, i: {"u": 0.0}, lambda x, i: x)},
                [Connection("a", "u", "b", "y"), Connection("b", "u", "a", "y")], step=1e-3, stop_time=1.0)
+
+
+def test_every_wiring_problem_is_listed_at_once():
+    """cosim.wiring.wiring_problems: the master refuses the system with all of them in one message."""
+    plant = MockSlave(["u"], ["y"], False, lambda x, i: {"y": x}, lambda x, i: x, booleans=["stopped"])
+    ctrl = MockSlave(["y"], ["u"], True, lambda x, i: {"u": i["y"]}, lambda x, i: x)
+    wrong = [Connection("plant", "y", "controller", "y"), Connection("plant", "y", "controller", "y"),
+             Connection("plant", "stopped", "plant", "u"), Connection("nowhere", "y", "controller", "y")]
+    with pytest.raises(ConfigurationError) as error:
+        Master({"plant": plant, "controller": ctrl}, wrong, step=1e-3, stop_time=1.0,
+               parameters={"plant": {"nope": 1, "y": 2}})
+    message = str(error.value)
+    for text in ("controller.y is already driven by plant.y -> controller.y",
+                 "type mismatch, Boolean output to Real input", "no component 'nowhere'",
+                 "parameter plant.nope: plant has no variable 'nope'",
+                 "parameter plant.y has causality output, which cannot be set"):
+        assert text in message, (text, message)
+    assert "\n" not in message
+
+
+def test_feedthrough_follows_the_output_dependencies():
+    from types import SimpleNamespace as NS
+
+    from cosim.wiring import feedthrough
+
+    u, p, y = NS(valueReference=1, causality="input"), NS(valueReference=2, causality="parameter"), \
+        NS(valueReference=3, causality="output")
+    md = lambda deps, variables=(u, p, y): NS(modelVariables=list(variables), outputs=[NS(variable=y, dependencies=deps)])
+    assert feedthrough(md(None))                  # no dependencies attribute: every input
+    assert feedthrough(md([u]))
+    assert not feedthrough(md([]))
+    assert not feedthrough(md([p]))               # a parameter is not an input
+    assert not feedthrough(md(None, (p, y)))      # no inputs at all
