@@ -5,8 +5,9 @@ with the same methods, such as the mock slaves of the tests); *connections* wire
 to an input of another; the *algorithm* says in which order values move; the recorder keeps one row
 per communication point; :class:`Master` is the execution.
 
-Call contract of a slave: ``variables`` (name -> variable with ``type`` and ``causality``), ``setup`` -> ``set_values`` (parameters) -> ``enter_initialization`` ->
-``exit_initialization`` -> repeated (get outputs, set inputs, ``do_step``) -> ``close``.
+Call contract of a slave: ``variables`` (name -> variable with ``type`` and ``causality``), then
+``setup`` -> ``set_values`` (parameters) -> ``enter_initialization`` -> ``exit_initialization`` ->
+repeated (get outputs, set inputs, ``do_step``) -> ``close``.
 
 Sampling conventions (t_k = t_0 + k h, k an integer step counter; y = outputs, u = inputs):
 

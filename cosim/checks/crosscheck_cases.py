@@ -137,8 +137,9 @@ def cases() -> list[Case]:
     """Every case, in the order they are written (systems first: they record the controllers' inputs)."""
     out = []
     for name, (controller, reference) in registry.SYSTEMS.items():
+        label = registry.CONTROLLERS[controller].label
         out.append(Case(name, "system", name, SYSTEM_SIGNALS + SYSTEM_EXTRA.get(controller, ()),
-                        f"{registry.CONTROLLERS[controller].label} controller, {reference} reference slip: the closed loop of "
+                        f"{label} controller, {reference} reference slip: the closed loop of "
                         f"the SSP system {name} (the paper's scenario), Jacobi, 1 ms, to standstill"))
     out.append(Case(registry.PLANT_FMU, "fmu", registry.PLANT_FMU, PLANT_OUTPUTS,
                     "the plant at its defaults, driven by a brake-torque profile (roll, lock, release, lock "

@@ -62,13 +62,15 @@ def parameter_problems(result, expected: Mapping[str, Mapping[str, Any]]) -> lis
 
 def compare_engines(ssp_path: str | Path, stop_time: float | None = None,
                     tolerance: float = TOLERANCE, explain: bool = True) -> dict[str, Any]:
-    """Run ``ssp_path`` in libcosim (:mod:`cosim.engines.libcosim`) and in our Jacobi master and compare every recorded signal.
+    """Run ``ssp_path`` in libcosim (:mod:`cosim.engines.libcosim`) and in our Jacobi master and compare
+    every recorded signal.
 
     Rows are aligned on the step number k (both engines stamp t_k = t_0 + k h; libcosim's integer
     nanoseconds are checked to be k h). With ``explain``, the system is also run by
-    :func:`cosim.engines.libcosim_order.simulate_libcosim_order` (our FMUs in libcosim's order of FMI calls), which must reproduce
-    libcosim exactly; where libcosim and our master differ, that says the difference is the order of
-    the calls (initialization) or libcosim's clock, not the arithmetic. libcosim runs in a child process
+    :func:`cosim.engines.libcosim_order.simulate_libcosim_order` (our FMUs in libcosim's order of FMI
+    calls), which must reproduce libcosim exactly; where libcosim and our master differ, that says the
+    difference is the order of the calls (initialization) or libcosim's clock, not the arithmetic.
+    libcosim runs in a child process
     (:func:`cosim.engines.libcosim.simulate`'s ``isolate``) while this process runs the other two.
 
     Returns a report (a dict; :func:`format_comparison` prints it): ``system``, ``rows`` (compared),

@@ -1,5 +1,5 @@
 """A second, independent engine: run an SSP system in libcosim (Open Simulation Platform, via libcosimpy
-0.0.6 = libcosim 0.11.2) and compare it signal by signal with our Jacobi master.
+0.0.6 = libcosim 0.11.2), recorded so that it compares signal by signal with our Jacobi master.
 
 libcosim loads the ``.ssp`` (or the unpacked folder / its ``.ssd``) itself: it unpacks the FMUs, applies
 the SSV parameter sets and makes the connections; we only step it and record. Recorded: every output of
@@ -20,7 +20,8 @@ How values are observed:
   the execution is destroyed). After every step the Booleans are read from a last-value observer (the
   run stops on ``plant.stopped`` with it); the two must agree.
 * Parameters: read back from the FMUs after the run through the last-value observer (libcosim reads all
-  variables of every slave): ``result.parameters``; :func:`parameter_problems` compares them with the SSVs.
+  variables of every slave): ``result.parameters``; ``cosim.checks.engines.parameter_problems`` compares
+  them with the SSVs.
   Measured: every SSV value arrives exactly, Strings (``mode``, ``friction_model``) and Integers included,
   e.g. ``plant.v0 = 19.444444444444443`` (the modelDescription's start is 19.44444444444445),
   ``plant.noise_power = 1e-8`` (start 0), ``reference.mode = velocity`` (start constant).

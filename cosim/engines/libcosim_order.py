@@ -2,9 +2,9 @@
 difference between libcosim (:mod:`cosim.engines.libcosim`) and our master (:mod:`cosim.master`).
 
 What libcosim does differently from our master (its source: ``fixed_step_algorithm.cpp``,
-``slave_simulator.cpp``, ``time.hpp``). This module (:func:`simulate_libcosim_order`) repeats these calls on our FMUs
-through fmpy and reproduces libcosim bit for bit (max |difference| 0.0, same rows, all eight systems run
-to standstill), so libcosim computes nothing else than our FMUs do and these are the only causes:
+``slave_simulator.cpp``, ``time.hpp``). This module (:func:`simulate_libcosim_order`) repeats these
+calls on our FMUs through fmpy and reproduces libcosim bit for bit (max |difference| 0.0, same rows,
+all eight systems run to standstill), so libcosim computes nothing else than our FMUs do and these are the only causes:
 
 1. Initialization. libcosim sets the SSV values, enters initialization mode in every slave, runs N = 3
    (the number of slaves) rounds of "give each slave the values transferred after the last round, read
