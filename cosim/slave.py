@@ -10,7 +10,6 @@ import ctypes
 import shutil
 import tempfile
 from dataclasses import dataclass
-from functools import cached_property
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
@@ -224,7 +223,7 @@ class FmuSlave:
     def __exit__(self, *exc):
         self.close()
 
-    @cached_property
+    @property
     def feedthrough(self) -> bool:
         """True when an output depends directly on an input (:func:`cosim.wiring.feedthrough`)."""
         from .wiring import feedthrough
