@@ -273,7 +273,7 @@ def test_top_level_help_lists_the_commands():
 
 
 def test_plot_friction_writes_the_png_and_prints_the_peak_table(tmp_path):
-    """Issue 2's picture: the Inteco peak (MODEL.md: 0.1875, 0.3954) and the LuGre rows of Fig. 3."""
+    """The friction picture: the Inteco peak (docs/MODEL.md, "Friction": 0.1875, 0.3954) and the LuGre rows of Fig. 3."""
     out = tmp_path / "friction.png"
     p = cli("plot-friction", "-o", out)
     assert_ok(p)
