@@ -106,8 +106,7 @@ def _index(summary, versions) -> str:
     lines = ["# Reference results (FMI cross-check layout)", "",
              "Written by `python -m cosim.checks.crosscheck write tests/data/crosscheck`; checked by "
              "`python -m cosim.checks.crosscheck check tests/data/crosscheck` (see docs/CROSSCHECK.md and the docstring of "
-             # "cosim/crosscheck.py" as in the committed references, which are reproduced byte for byte
-             "`cosim/crosscheck.py`). Do not edit by hand.", "",
+             "`cosim/checks/crosscheck.py`). Do not edit by hand.", "",
              "| case | model | rows | stop time [s] | RelTol | size [KiB] |", "|---|---|---|---|---|---|"]
     for case, rows, stop, size in summary:
         lines.append(f"| {case.folder} | {case.model} | {rows} | {stop:g} | {case.rel_tol:g} | {size / 1024:.0f} |")
