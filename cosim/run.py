@@ -30,8 +30,8 @@ def _check_values(slaves: Mapping[str, FmuSlave], values: Mapping[str, Mapping[s
                 var = slave.variables[name]
                 try:
                     _convert(var, value)
-                except ValueError:
-                    raise ValueError(f"parameter {comp}.{name} = {value!r} is not a valid {var.type} value") from None
+                except ValueError as error:   # names the variable: "<name> = <value> is ..."
+                    raise ValueError(f"parameter {comp}.{error}") from None
 
 
 def simulate(system: SystemDescription, algorithm: str = "jacobi",

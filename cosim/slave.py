@@ -60,6 +60,10 @@ class Variable:
     start: Any
 
 
+#: The range of fmi2Integer (a C int): larger values would wrap modulo 2**32 in the FMU.
+INT_MIN, INT_MAX = -2**31, 2**31 - 1
+
+
 def _convert(var: Variable, value: Any) -> Any:
     """``value`` as the Python value of ``var``'s FMI type, or ValueError naming the variable."""
     try:
@@ -68,10 +72,17 @@ def _convert(var: Variable, value: Any) -> Any:
                 value = float(value)
             return float(value)
         if var.type == "Integer":
-            number = float(value)
-            if number != int(number):
-                raise ValueError
-            return int(number)
+            if isinstance(value, str) and value.strip().lstrip("+-").isdigit():
+                number = int(value)       # exact: float() would round integers beyond 2**53
+            else:
+                number = float(value)
+                if number != int(number):
+                    raise ValueError
+                number = int(number)
+            if not INT_MIN <= number <= INT_MAX:
+                raise ValueError(f"{var.name} = {value!r} is out of range: an FMI 2.0 Integer is 32-bit, "
+                                 f"in [{INT_MIN}, {INT_MAX}]")
+            return number
         if var.type == "Boolean":
             if isinstance(value, str):
                 if value.lower() not in ("true", "false", "1", "0"):
@@ -79,7 +90,11 @@ def _convert(var: Variable, value: Any) -> Any:
                 return value.lower() in ("true", "1")
             return bool(value)
         return str(value)
-    except (TypeError, ValueError):
+    except OverflowError:
+        raise ValueError(f"{var.name} = {value!r} is not a valid {var.type} value") from None
+    except (TypeError, ValueError) as error:
+        if "out of range" in str(error):
+            raise
         raise ValueError(f"{var.name} = {value!r} is not a valid {var.type} value") from None
 
 

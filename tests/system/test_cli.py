@@ -211,6 +211,11 @@ BAD = {
     "step -1": (["run", "--step", "-1"], ["--step", "> 0"]),
     "stop <= start": (["run", "--stop-time", "0"], ["stop time 0.0", "start time 0.0"]),
     "unknown parameter": (["run", "--param", "plant.nonexistent=1"], ["plant has no variable 'nonexistent'"]),
+    # fmi2Integer is 32-bit: these used to wrap modulo 2**32 (seed 0's results, H = 10) and exit 0
+    "seed beyond 32 bits": (["run", "--seed", "4294967296"],
+                            ["plant.seed = 4294967296", "out of range", "[-2147483648, 2147483647]"]),
+    "integer parameter beyond 32 bits": (["run", "--param", "controller.H=4294967306"],
+                                         ["controller.H = '4294967306'", "out of range", "32-bit"]),
     "unknown component": (["run", "--param", "brakes.H=1"], ["no component 'brakes'"]),
     "unparsable value": (["run", "--param", "plant.v0=fast"], ["plant.v0", "'fast'", "Real"]),
     "value out of range": (["run", "--param", "plant.v0=200"], ["v0 = 200.0 is out of range"]),
