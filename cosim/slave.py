@@ -64,38 +64,39 @@ class Variable:
 INT_MIN, INT_MAX = -2**31, 2**31 - 1
 
 
+def _integer(value: Any) -> int:
+    """``value`` as an exact int (ValueError, TypeError or OverflowError if it is not a whole number)."""
+    if isinstance(value, int) and not isinstance(value, bool):
+        return value
+    if isinstance(value, str) and value.strip().lstrip("+-").isdigit():
+        return int(value)                 # exact: float() would round integers beyond 2**53
+    number = float(value)
+    if number != int(number):
+        raise ValueError
+    return int(number)
+
+
 def _convert(var: Variable, value: Any) -> Any:
     """``value`` as the Python value of ``var``'s FMI type, or ValueError naming the variable."""
     try:
         if var.type == "Real":
-            if isinstance(value, str):
-                value = float(value)
             return float(value)
         if var.type == "Integer":
-            if isinstance(value, str) and value.strip().lstrip("+-").isdigit():
-                number = int(value)       # exact: float() would round integers beyond 2**53
-            else:
-                number = float(value)
-                if number != int(number):
-                    raise ValueError
-                number = int(number)
-            if not INT_MIN <= number <= INT_MAX:
-                raise ValueError(f"{var.name} = {value!r} is out of range: an FMI 2.0 Integer is 32-bit, "
-                                 f"in [{INT_MIN}, {INT_MAX}]")
-            return number
-        if var.type == "Boolean":
+            number = _integer(value)
+        elif var.type == "Boolean":
             if isinstance(value, str):
                 if value.lower() not in ("true", "false", "1", "0"):
                     raise ValueError
                 return value.lower() in ("true", "1")
             return bool(value)
-        return str(value)
-    except OverflowError:
+        else:
+            return str(value)
+    except (TypeError, ValueError, OverflowError):
         raise ValueError(f"{var.name} = {value!r} is not a valid {var.type} value") from None
-    except (TypeError, ValueError) as error:
-        if "out of range" in str(error):
-            raise
-        raise ValueError(f"{var.name} = {value!r} is not a valid {var.type} value") from None
+    if not INT_MIN <= number <= INT_MAX:
+        raise ValueError(f"{var.name} = {value!r} is out of range: an FMI 2.0 Integer is 32-bit, "
+                         f"in [{INT_MIN}, {INT_MAX}]")
+    return number
 
 
 class FmuSlave:
