@@ -114,6 +114,10 @@ if host_import:
                       if objects1.get(key, 0) < objects0[key]}
     report["objects"] = sorted(objects0)
 print(json.dumps(report), flush=True)
+# after the final gc.collect() above (where a stray decrement crashes): leave as cosim.slave.exit_process
+# does; pythonfmu's unload destructor aborts a finished process at exit now and then ("corrupted
+# double-linked list", gray controllers, up to 2 of 4 runs in one checkout path)
+os._exit(0)
 '''
 
 #: FmuSlave child: ``cycles`` refused initializations (one bad parameter) through the project's own
