@@ -181,6 +181,7 @@ def cmd_build(args) -> int:
 def cmd_run(args) -> int:
     from cosim import metrics
     from cosim.master import ConfigurationError
+    from cosim.interrupts import Interrupted
     from cosim.run import simulate
 
     csv_out = _writable(args.output, "results")
@@ -201,6 +202,9 @@ def cmd_run(args) -> int:
                               progress=progress)
         except (ConfigurationError, KeyError, ValueError) as error:
             raise UsageError(str(error).strip("'\"")) from None
+        except Interrupted as stop:
+            progress.done()
+            return _interrupted_run(stop, csv_out)
         finally:
             progress.done()
     if len(result.data) and csv_out:
@@ -225,6 +229,31 @@ def cmd_run(args) -> int:
     except (KeyError, ValueError):
         pass  # a system without the plant/controller signals the metrics need
     return 0
+
+
+def interrupted_path(out: Path) -> Path:
+    """Where the rows of an interrupted run go: beside ``out``, never over it (``results.csv`` ->
+    ``results.interrupted.csv``)."""
+    return out.with_name(f"{out.stem}.interrupted{out.suffix}")
+
+
+def _interrupted_run(stop, csv_out: Path | None) -> int:
+    """A run stopped by SIGINT/SIGTERM between two steps: the FMUs are already freed; the rows so far
+    go to :func:`interrupted_path`, the output itself is left as it was."""
+    import signal
+
+    result = stop.result
+    where = ""
+    if result is not None and len(result.data) and csv_out:
+        partial = interrupted_path(csv_out)
+        try:
+            _atomic_write(partial, result.write_csv)
+            where = f"; the {len(result.data)} rows so far are in {partial} ({csv_out} is unchanged)"
+        except OSError as error:
+            where = f"; the rows so far could not be written: {error}"
+    at = f" at t = {result.data['time'][-1]:.6g} s" if result is not None and len(result.data) else ""
+    print(f"abs-cosim: interrupted by {signal.Signals(stop.signum).name}{at}{where}", file=sys.stderr)
+    return stop.exit_code
 
 
 def cmd_export(args) -> int:
@@ -374,18 +403,22 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = parser()
-    args = ap.parse_args(argv)
-    if not getattr(args, "func", None):
-        ap.print_help()
-        return 2
+    args = None
     try:
+        from cosim.interrupts import terminate_as_interrupt
+
+        terminate_as_interrupt()      # SIGTERM: clean-up blocks run, exit code 143
+        ap = parser()
+        args = ap.parse_args(argv)
+        if not getattr(args, "func", None):
+            ap.print_help()
+            return 2
         return args.func(args)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as stop:    # Ctrl-C, or SIGTERM (cosim.interrupts.Interrupted)
         print("abs-cosim: interrupted", file=sys.stderr)
-        return 130
+        return getattr(stop, "exit_code", 130)
     except Exception as error:  # one line for the user; the traceback with --debug
-        if args.debug:
+        if args is None or args.debug:
             raise
         from cosim.build import BuildError
         from cosim.master import ConfigurationError

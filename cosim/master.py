@@ -38,6 +38,8 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from . import interrupts
+
 ALGORITHMS = ("jacobi", "gauss-seidel")
 TYPES = ("Real", "Integer", "Boolean")
 _DTYPES = {"Real": np.float64, "Integer": np.int64, "Boolean": np.bool_}
@@ -255,7 +257,21 @@ class Master:
             read(ports[name], row)
 
     def run(self) -> Result:
-        """Initialize, step to the stop time or the stop condition; results up to any failure."""
+        """Initialize, step to the stop time or the stop condition; results up to any failure.
+
+        SIGINT and SIGTERM are held meanwhile (:mod:`cosim.interrupts`): the run stops before the next
+        step and raises :class:`cosim.interrupts.Interrupted` with the rows so far as its ``result``
+        (``stopped_by`` = "interrupted"); the slaves are left for the caller to close.
+        """
+        with interrupts.hold():
+            result = self._run()
+            signum = interrupts.pending()
+            if signum is not None:
+                result.stopped_by = "interrupted"
+                raise interrupts.Interrupted(signum, result)
+            return result
+
+    def _run(self) -> Result:
         ports, columns = self._ports()
         row: list[Any] = [0.0] * len(columns)
         rows: list[list[Any]] = []
@@ -280,6 +296,9 @@ class Master:
             init_time = _time.perf_counter() - wall
             wall = _time.perf_counter()
             while True:
+                if interrupts._pending is not None:
+                    stopped_by = "interrupted"
+                    break
                 t = t0 + k * h
                 row[0] = t
                 if k:  # at k = 0 the values come from the initialization

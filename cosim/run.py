@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from typing import Any, Callable, Mapping
 
-from . import scenario
+from . import interrupts, scenario
 from .master import Master, Result
 from .slave import FmuSlave
 from .ssp import SystemDescription
@@ -40,11 +40,20 @@ def simulate(system: SystemDescription, algorithm: str = "jacobi",
              stop_when: tuple[str, str] | None = scenario.STOP_WHEN) -> Result:
     """Co-simulate ``system`` with its parameter sets plus ``parameters`` (component -> values).
 
-    Stops when ``stop_when`` (default: the car at rest) becomes true, or at ``stop_time``.
+    Stops when ``stop_when`` (default: the car at rest) becomes true, or at ``stop_time``. A SIGINT or
+    SIGTERM meanwhile stops the run between two steps: the FMUs are freed, then
+    :class:`cosim.interrupts.Interrupted` is raised with the rows so far as its ``result``.
     """
+    with interrupts.hold():      # a signal ends the run between steps; the FMUs are freed first
+        return _simulate(system, algorithm, parameters, stop_time, step, progress, stop_when)
+
+
+def _simulate(system, algorithm, parameters, stop_time, step, progress, stop_when) -> Result:
     slaves: dict[str, FmuSlave] = {}
     try:
         for name, path in system.components.items():
+            if interrupts.pending() is not None:
+                raise interrupts.Interrupted(interrupts.pending())
             slaves[name] = FmuSlave(path, name)
         if stop_when and (stop_when[0] not in slaves or stop_when[1] not in slaves[stop_when[0]].variables):
             stop_when = None

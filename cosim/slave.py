@@ -13,6 +13,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
+from . import interrupts
+
 #: True once this process has loaded a pythonfmu FMU (see :func:`exit_process`).
 _loaded = False
 
@@ -153,18 +155,25 @@ class FmuSlave:
         self._alive = True
 
     # -- errors -----------------------------------------------------------------------------------
+    def _fail(self, call: str, status: int, time: float | None) -> None:
+        """Raise :class:`FmuError` for an FMI status above fmi2Warning; after fmi2Fatal the instance is
+        marked so that :meth:`close` never calls it again."""
+        known = 0 <= status < len(STATUS)
+        if status == 4 or not known:     # fmi2Fatal, or a status FMI does not define: treated as fatal
+            self._fatal = True
+        raise FmuError(self.name, call, STATUS[status] if known else "fatal", time, self.log)
+
     def _call(self, call: str, fn):
         from fmpy.fmi1 import FMICallException
 
         try:
-            return fn()
+            with interrupts.hold():      # a Ctrl-C waits until the call has returned
+                return fn()
         except FMICallException as error:
-            status = STATUS[error.status] if 0 <= error.status < 6 else "error"
-            if status == "fatal":
-                self._fatal = True
-            raise FmuError(self.name, call, status, self.time, self.log) from None
+            status = error.status
         except Exception as error:
             raise FmuError(self.name, call, "error", self.time, self.log + [str(error)]) from None
+        self._fail(call, status, self.time)
 
     def variable(self, name: str) -> Variable:
         try:
@@ -226,11 +235,12 @@ class FmuSlave:
             # after fmi2Fatal no FMI function may be called (FMI 2.0, section 2.1.3): the instance is
             # left allocated (pythonfmu 0.7.0 corrupts the interpreter if it is freed then)
             calls = () if getattr(self, "_fatal", False) else (self.fmu.terminate, self.fmu.freeInstance)
-            for fn in calls:
-                try:
-                    fn()
-                except Exception:
-                    pass
+            with interrupts.hold():
+                for fn in calls:
+                    try:
+                        fn()
+                    except Exception:
+                        pass
         shutil.rmtree(self._dir, ignore_errors=True)
 
     def __enter__(self):
@@ -280,8 +290,7 @@ class FmuSlave:
         name = f"fmi2{kind}"
 
         def fail(status):
-            raise FmuError(self.name, name, STATUS[status] if 0 <= status < len(STATUS) else "error",
-                           self.time, self.log)
+            self._fail(name, status, self.time)
 
         if kind.startswith("Get"):
             def get():
@@ -309,7 +318,6 @@ class FmuSlave:
             self.time = time
             status = fn(component, time, step, 1)
             if status > 1:
-                raise FmuError(self.name, "fmi2DoStep", STATUS[status] if 0 <= status < len(STATUS) else "error",
-                               time, self.log)
+                self._fail("fmi2DoStep", status, time)
         return do_step
 

@@ -1,0 +1,107 @@
+"""Ctrl-C (SIGINT) and SIGTERM while FMUs run: deferred to a point between FMI calls.
+
+A pythonfmu FMU runs its model in this process's Python interpreter, so a ``KeyboardInterrupt``
+raised by Python's default SIGINT handler lands inside the FMU's own Python code: the FMU then
+returns fmi2Fatal, and freeing such an instance afterwards crashes the process (pythonfmu 0.7.0
+releases its objects twice). So while FMUs are driven, :func:`hold` replaces the handlers of SIGINT
+and SIGTERM by one that only records the signal. The master looks at :func:`pending` between
+communication steps and stops there; when the outermost :func:`hold` ends (after the FMUs were
+terminated and freed), the signal is raised as :class:`Interrupted`, a ``KeyboardInterrupt``, so
+callers that know nothing of this see what they would have seen without it, only at a safe point.
+
+A third signal while one is pending gives up waiting (an FMU that hangs in a call): the previous
+handlers are restored and the signal is delivered to them at once.
+
+Handlers can only be installed in the main thread; elsewhere :func:`hold` does nothing (signals are
+delivered to the main thread only). A signal whose previous handler was ``SIG_IGN`` stays ignored.
+"""
+from __future__ import annotations
+
+import signal
+import threading
+from contextlib import contextmanager
+from typing import Any, Iterator
+
+SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+_depth = 0
+_pending: int | None = None
+_count = 0
+_previous: dict[int, Any] = {}
+
+
+class Interrupted(KeyboardInterrupt):
+    """The run was stopped by ``signum`` at a safe point; ``result`` holds what was computed, if any."""
+
+    def __init__(self, signum: int, result: Any = None):
+        self.signum = signum
+        self.result = result
+        super().__init__(f"interrupted by {signal.Signals(signum).name}")
+
+    @property
+    def exit_code(self) -> int:
+        """The shell's convention for a process ended by a signal: 128 + the signal number."""
+        return 128 + self.signum
+
+
+def pending() -> int | None:
+    """The signal received while held (not yet raised), or None."""
+    return _pending
+
+
+def _record(signum, _frame) -> None:
+    global _pending, _count
+    if _pending is None:
+        _pending = signum
+    _count += 1
+    if _count >= 3:           # the user insists: stop waiting for a safe point
+        _restore()
+        signal.raise_signal(signum)
+
+
+def _restore() -> None:
+    for signum, handler in _previous.items():
+        signal.signal(signum, handler)
+    _previous.clear()
+
+
+@contextmanager
+def hold() -> Iterator[None]:
+    """Defer SIGINT and SIGTERM for the duration (re-entrant); raise :class:`Interrupted` at the end of
+    the outermost one if a signal came meanwhile (unless an :class:`Interrupted` is already raised)."""
+    global _depth, _pending, _count
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    if _depth == 0:
+        for signum in SIGNALS:
+            previous = signal.getsignal(signum)
+            if previous is signal.SIG_IGN or previous is None:
+                continue
+            _previous[signum] = previous
+            signal.signal(signum, _record)
+    _depth += 1
+    raised = False
+    try:
+        yield
+    except Interrupted:
+        raised = True
+        raise
+    finally:
+        _depth -= 1
+        if _depth == 0:
+            _restore()
+            signum, _pending, _count = _pending, None, 0
+            if signum is not None and not raised:
+                raise Interrupted(signum)
+
+
+def terminate_as_interrupt() -> None:
+    """Make SIGTERM raise :class:`Interrupted` like Ctrl-C does (for a command line: clean-up blocks
+    run and the exit code is 143, instead of dying at once with temp folders left)."""
+    if threading.current_thread() is not threading.main_thread():
+        return
+    if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+        def raise_interrupted(signum, _frame):
+            raise Interrupted(signum)
+        signal.signal(signal.SIGTERM, raise_interrupted)
