@@ -10,7 +10,6 @@ import argparse
 import math
 import os
 import sys
-import tempfile
 from pathlib import Path
 
 EXAMPLES = {
@@ -56,13 +55,20 @@ def _writable(path: str | None, what: str) -> Path | None:
     """Check before any work that ``path`` can be written (so that nothing is lost at the end)."""
     if path is None:
         return None
+    from cosim.files import is_special, target
+
     out = Path(path)
-    folder = out.parent if str(out.parent) else Path(".")
-    if out.is_dir():
+    real = target(out)               # a symbolic link is written through: check where it leads
+    folder = real.parent
+    if real.is_dir():
         raise UsageError(f"cannot write {what} {out}: it is a folder")
+    if is_special(real):             # a device or FIFO is written in place, never replaced
+        if not os.access(real, os.W_OK):
+            raise UsageError(f"cannot write {what} {out}: permission denied")
+        return out
     if not folder.is_dir():
-        raise UsageError(f"cannot write {what} {out}: folder {folder} does not exist")
-    if not os.access(folder, os.W_OK) or (out.exists() and not os.access(out, os.W_OK)):
+        raise UsageError(f"cannot write {what} {out}: folder {out.parent} does not exist")
+    if not os.access(folder, os.W_OK) or (real.exists() and not os.access(real, os.W_OK)):
         raise UsageError(f"cannot write {what} {out}: permission denied")
     return out
 
@@ -74,19 +80,11 @@ def _one_line(text: str) -> str:
 
 
 def _atomic_write(out: Path, write) -> None:
-    """``write(tmp_path)`` then rename, so a failure never leaves a half-written file."""
-    # the temporary file keeps the suffix: writers such as matplotlib infer the format from it
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}.", suffix=out.suffix, dir=out.parent if str(out.parent) else ".")
-    os.close(fd)
-    try:
-        write(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)        # mkstemp makes it private; the result follows the umask
-        os.replace(tmp, out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """``write(tmp_path)`` then rename onto ``out``'s target (:func:`cosim.files.atomic_write`: a
+    failure never leaves a half-written file; symlinks followed, permissions kept, devices written)."""
+    from cosim.files import atomic_write
+
+    atomic_write(out, write)
 
 
 def _parse_params(items: list[str], components: list[str]) -> dict[str, dict[str, str]]:

@@ -282,20 +282,21 @@ def _export(system: SystemDescription, out_path, signals, step, stop_time) -> Pa
 
 
 def _write_fmu(config, out_path: Path) -> Path:
-    """The container FMU of ``config`` at ``out_path``, built next to it and renamed (atomic)."""
+    """The container FMU of ``config`` at ``out_path``, built in a temporary folder and written with
+    :func:`cosim.files.atomic_write` (symlinks followed, permissions kept, never half-written)."""
     from fmpy.container_fmu.cli import create_container_fmu
 
+    from .files import atomic_write
+
     out_path.parent.mkdir(parents=True, exist_ok=True)
-    work = Path(tempfile.mkdtemp(prefix=f".{out_path.name}.", dir=out_path.parent))
+    work = Path(tempfile.mkdtemp(prefix="abs-cosim-export-"))
     try:
         unzipped = work / "unzipped"
         unzipped.mkdir()
         create_container_fmu(config, unzipped, work / "fmpy.fmu")
         # fmpy zips the folder into itself, so its archive holds a stray partial "Container.zip";
         # zip the folder again, without it and reproducibly (sorted, fixed time stamps)
-        partial = work / "container.fmu"
-        _zip_folder(unzipped, partial)
-        os.replace(partial, out_path)
+        atomic_write(out_path, lambda tmp: _zip_folder(unzipped, Path(tmp)))
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return out_path

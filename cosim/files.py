@@ -1,0 +1,66 @@
+"""Writing an output file so that a failure or an interrupt never leaves it half-written.
+
+:func:`atomic_write` writes to a temporary file beside the target and renames it over the target,
+writing *to* the path the user named rather than replacing whatever the name is:
+
+* a symbolic link is followed: the file it points to is replaced and the link stays a link;
+* an existing file keeps its permission bits (a 0600 file stays 0600) and, where allowed, its owner;
+  a new file gets ``0666 & ~umask`` like any file a program creates;
+* a path that exists but is not a regular file (``/dev/null``, ``/dev/full``, a FIFO, a socket) is
+  written directly, never renamed over: a device node is never replaced.
+"""
+from __future__ import annotations
+
+import os
+import stat
+import tempfile
+from pathlib import Path
+from typing import Callable
+
+
+def target(path: str | os.PathLike) -> Path:
+    """The file that writing to ``path`` changes: ``path`` with every symbolic link resolved."""
+    return Path(os.path.realpath(path))
+
+
+def is_special(path: str | os.PathLike) -> bool:
+    """True when ``path`` exists and is not a regular file or folder (a device, FIFO or socket)."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return False
+    return not (stat.S_ISREG(mode) or stat.S_ISDIR(mode))
+
+
+def atomic_write(path: str | os.PathLike, write: Callable[[str], object]) -> Path:
+    """``write(tmp_path)`` then rename onto the target of ``path`` (see the module's rules); returns
+    the file written. On any error (or KeyboardInterrupt) the temporary file is removed and the
+    target is as it was."""
+    out = target(path)
+    if is_special(out):
+        write(str(out))
+        return out
+    try:
+        existing = os.stat(out)
+    except FileNotFoundError:
+        existing = None
+    # the temporary file keeps the suffix: writers such as matplotlib infer the format from it
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}.", suffix=out.suffix, dir=out.parent)
+    os.close(fd)
+    try:
+        write(tmp)
+        if existing is not None:
+            os.chmod(tmp, stat.S_IMODE(existing.st_mode))
+            try:
+                os.chown(tmp, existing.st_uid, existing.st_gid)
+            except OSError:
+                pass              # only the owner's group or root may change it: keep ours
+        else:
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(tmp, 0o666 & ~umask)        # mkstemp makes it private; a new file follows the umask
+        os.replace(tmp, out)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return out
