@@ -64,3 +64,40 @@ def atomic_write(path: str | os.PathLike, write: Callable[[str], object]) -> Pat
         Path(tmp).unlink(missing_ok=True)
         raise
     return out
+
+
+#: Folders tried, in order, for unpacking FMUs when the temporary folder's path is not ASCII.
+ASCII_TEMP_CANDIDATES = ("/tmp", "/var/tmp")
+
+
+def ascii_name(text: str, limit: int = 40) -> str:
+    """``text`` as a file-name fragment of ASCII letters, digits, ``-`` and ``_``; when anything had to
+    be dropped, a short hash of the original keeps distinct names distinct."""
+    import hashlib
+    import re
+
+    safe = re.sub(r"[^A-Za-z0-9_-]+", "_", text)[:limit].strip("_")
+    if safe == text:
+        return safe
+    return f"{safe}_{hashlib.sha256(text.encode('utf-8', 'surrogatepass')).hexdigest()[:8]}".lstrip("_")
+
+
+def ascii_temp_root() -> str:
+    """A folder for temporary files whose path is ASCII: the usual one (``TMPDIR`` etc.) when its path
+    is ASCII, else the first writable of :data:`ASCII_TEMP_CANDIDATES` (pythonfmu 0.7.0 cannot load
+    an FMU unpacked under a non-ASCII path: the process crashes)."""
+    usual = tempfile.gettempdir()
+    if usual.isascii():
+        return usual
+    for folder in ASCII_TEMP_CANDIDATES:
+        if os.path.isdir(folder) and os.access(folder, os.W_OK | os.X_OK):
+            return folder
+    raise OSError(f"the temporary folder {usual} is not an ASCII path and none of "
+                  f"{', '.join(ASCII_TEMP_CANDIDATES)} is writable: FMUs cannot be unpacked "
+                  "(set TMPDIR to an ASCII path)")
+
+
+def unpack_folder(label: str) -> str:
+    """A new temporary folder to unpack an FMU into, named ``abs-cosim-<label>-...``, whose whole path
+    is ASCII whatever ``label`` (an instance name) and ``TMPDIR`` are (see :func:`ascii_temp_root`)."""
+    return tempfile.mkdtemp(prefix=f"abs-cosim-{ascii_name(label)}-", dir=ascii_temp_root())

@@ -8,12 +8,12 @@ from __future__ import annotations
 
 import ctypes
 import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 from . import interrupts
+from .files import unpack_folder
 
 #: True once this process has loaded a pythonfmu FMU (see :func:`exit_process`).
 _loaded = False
@@ -132,7 +132,9 @@ class FmuSlave:
                              v.start)
             for v in self.md.modelVariables
         }
-        self._dir = tempfile.mkdtemp(prefix=f"abs-cosim-{instance_name}-")
+        # an ASCII path whatever the instance name and TMPDIR: pythonfmu cannot load an FMU unpacked
+        # under a non-ASCII folder (cosim.files.unpack_folder)
+        self._dir = unpack_folder(instance_name)
         extract(str(path), self._dir)
 
         def logger(_env, _name, status, category, message):
