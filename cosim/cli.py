@@ -73,6 +73,45 @@ def _writable(path: str | None, what: str) -> Path | None:
     return out
 
 
+def _writable_folder(path: str | Path, what: str) -> Path:
+    """Check before any work that the folder ``path`` exists and is writable or can be created."""
+    folder = Path(path)
+    if folder.exists() and not folder.is_dir():
+        raise UsageError(f"cannot write {what} into {folder}: it is not a folder")
+    existing = folder
+    while not existing.exists():
+        existing = existing.parent
+    if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
+        raise UsageError(f"cannot write {what} into {folder}: {existing} is not writable")
+    return folder
+
+
+def _distinct(*outputs: tuple[str, Path | None]) -> None:
+    """Two outputs of one command must not be the same file (the second would overwrite the first)."""
+    from cosim.files import target
+
+    seen: dict[Path, str] = {}
+    for option, out in outputs:
+        if out is None:
+            continue
+        real = target(out)
+        if real in seen:
+            raise UsageError(f"{seen[real]} and {option} name the same file {out}: give each its own path")
+        seen[real] = option
+
+
+#: The formats ``--plot``/``plot-friction -o`` can write (matplotlib's, by the file's suffix).
+PLOT_FORMATS = ("png", "pdf", "svg", "jpg", "jpeg", "eps", "ps", "tif", "tiff", "webp")
+
+
+def _plot_path(path: str | None, what: str) -> Path | None:
+    out = _writable(path, what)
+    if out is not None and out.suffix.lower().lstrip(".") not in PLOT_FORMATS:
+        raise UsageError(f"cannot write {what} {out}: its suffix {out.suffix or '(none)'} names no picture "
+                         f"format; use one of {', '.join('.' + f for f in PLOT_FORMATS)}")
+    return out
+
+
 def _one_line(text: str) -> str:
     """``text`` on one line: an FMU's log message may span several (pythonfmu puts the exception that
     names the bad parameter on the second line), so the lines are joined, not cut."""
@@ -183,7 +222,8 @@ def cmd_run(args) -> int:
     from cosim.run import simulate
 
     csv_out = _writable(args.output, "results")
-    png_out = _writable(args.plot, "plot")
+    png_out = _plot_path(args.plot, "plot")
+    _distinct(("-o", csv_out), ("--plot", png_out))
     if args.step is not None and not (math.isfinite(args.step) and args.step > 0):
         raise UsageError(f"--step {args.step!r} is not allowed: the communication step must be > 0 s")
     if args.v0 is not None and not (math.isfinite(args.v0) and 0 <= args.v0 <= 360):
@@ -258,6 +298,9 @@ def cmd_export(args) -> int:
     from cosim.export import export_system
 
     out = _writable(args.output, "FMU")
+    if not (math.isfinite(args.stop_time) and args.stop_time > 0):
+        raise UsageError(f"--stop-time {args.stop_time!r} is not allowed: the stop time of the FMU's default "
+                         "experiment must be > 0 s")
     with _prepare(args.system, None, None) as system:
         path = export_system(system, out, stop_time=args.stop_time)
     print(f"wrote {path}")
@@ -267,6 +310,14 @@ def cmd_export(args) -> int:
 def cmd_report(args) -> int:
     from cosim.report import main_report
 
+    # every output place is checked before minutes of simulation
+    folder = _writable_folder(args.output, "the report's figures and tables")
+    markdown = Path(args.markdown) if args.markdown else folder.parent / "REPORT.md"
+    if markdown.is_dir():
+        raise UsageError(f"cannot write the Markdown report {markdown}: it is a folder")
+    _writable_folder(markdown.parent, "the Markdown report")
+    if markdown.exists() and not os.access(markdown, os.W_OK):
+        raise UsageError(f"cannot write the Markdown report {markdown}: permission denied")
     path = main_report(args.output, seeds=args.seeds, quick=args.quick, jobs=args.jobs, markdown=args.markdown)
     print(f"wrote {path}")
     return 0
@@ -318,7 +369,7 @@ def cmd_plot_friction(args) -> int:
 
     if args.road not in ROAD_CONDITIONS:
         raise UsageError(f"--road {args.road!r} is not known; choose one of {', '.join(ROAD_CONDITIONS)}")
-    out = _writable(args.output, "plot")
+    out = _plot_path(args.output, "plot")
     rows = []
     _atomic_write(out, lambda tmp: rows.extend(plot_friction(tmp, road=args.road)))
     print(format_peak_table(rows))
@@ -412,6 +463,9 @@ def main(argv: list[str] | None = None) -> int:
             ap.print_help()
             return 2
         return args.func(args)
+    except BrokenPipeError:              # "abs-cosim run | head -1": the reader has gone, nothing to say
+        _silence_stdout()
+        return 0
     except KeyboardInterrupt as stop:    # Ctrl-C, or SIGTERM (cosim.interrupts.Interrupted)
         print("abs-cosim: interrupted", file=sys.stderr)
         return getattr(stop, "exit_code", 130)
@@ -428,6 +482,16 @@ def main(argv: list[str] | None = None) -> int:
         text = str(error).strip("'\"") if isinstance(error, KeyError) else str(error)
         print(f"abs-cosim: {prefix}: {_one_line(text) or type(error).__name__}", file=sys.stderr)
         return 2
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null so that flushing it at exit does not raise BrokenPipeError again."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):
+        pass
 
 
 def entry() -> None:

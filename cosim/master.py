@@ -218,7 +218,13 @@ class Master:
         self.parameters = {k: dict(v) for k, v in (parameters or {}).items()}
         self.stop_when = stop_when
         self.progress = progress
-        self.n_steps = int(round((self.stop_time - self.start_time) / self.step))
+        steps = (self.stop_time - self.start_time) / self.step
+        self.n_steps = int(round(steps))
+        if abs(steps - self.n_steps) > 1e-6:    # rounding would run to another time than asked for
+            raise ConfigurationError(
+                f"stop time {self.stop_time!r} s is not a whole number of communication steps of "
+                f"{self.step!r} s from the start time {self.start_time!r} s (nearest: "
+                f"{self.start_time + max(self.n_steps, 1) * self.step:.9g} s)")
         self._check()
         self.order = self._order()
 

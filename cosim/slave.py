@@ -30,8 +30,14 @@ def exit_process(code: int) -> None:
     import os
     import sys
 
-    sys.stdout.flush()
-    sys.stderr.flush()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):     # a closed pipe (``| head -1``) or a closed stream: nothing to add
+            try:
+                os.dup2(os.open(os.devnull, os.O_WRONLY), stream.fileno())
+            except (OSError, ValueError):
+                pass
     if _loaded:
         os._exit(code)
     sys.exit(code)
@@ -112,8 +118,7 @@ class FmuSlave:
     """
 
     def __init__(self, path: str | Path, instance_name: str, echo_log: bool = False):
-        from fmpy import extract, read_model_description
-        from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, defaultCallbacks
+        from fmpy import read_model_description
 
         path = Path(path)
         if not path.exists():
@@ -123,9 +128,13 @@ class FmuSlave:
         self.log: list[str] = []
         self.echo = echo_log
         self.time: float | None = None
-        self.md = read_model_description(str(path), validate=True)
+        try:
+            self.md = read_model_description(str(path), validate=True)
+        except Exception as error:       # a corrupt archive, a broken or invalid modelDescription.xml
+            why = " ".join(str(error).split()) or type(error).__name__
+            raise ValueError(f"{instance_name}: {path} is not a valid FMU: {why}") from None
         if self.md.coSimulation is None:
-            raise ValueError(f"{path} is not a co-simulation FMU")
+            raise ValueError(f"{instance_name}: {path} is not a co-simulation FMU")
         self.variables: dict[str, Variable] = {
             v.name: Variable(v.name, v.valueReference, v.type, v.causality, v.variability,
                              getattr(v, "unit", None) or (v.declaredType.unit if v.declaredType else None),
@@ -135,7 +144,20 @@ class FmuSlave:
         # an ASCII path whatever the instance name and TMPDIR: pythonfmu cannot load an FMU unpacked
         # under a non-ASCII folder (cosim.files.unpack_folder)
         self._dir = unpack_folder(instance_name)
-        extract(str(path), self._dir)
+        try:
+            self._load(path, instance_name)
+        except BaseException:
+            shutil.rmtree(self._dir, ignore_errors=True)     # a failed load leaves no temporary folder
+            raise
+
+    def _load(self, path: Path, instance_name: str) -> None:
+        from fmpy import extract
+        from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, defaultCallbacks
+
+        try:
+            extract(str(path), self._dir)
+        except Exception as error:
+            raise ValueError(f"{instance_name}: {path} cannot be unpacked: {error}") from None
 
         def logger(_env, _name, status, category, message):
             text = message.decode("utf-8", "replace") if message else ""
@@ -149,8 +171,11 @@ class FmuSlave:
         self._callbacks.logger = self._logger
         self._callbacks.allocateMemory = defaultCallbacks.allocateMemory
         self._callbacks.freeMemory = defaultCallbacks.freeMemory
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._dir,
-                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance_name)
+        try:
+            self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._dir,
+                                 modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance_name)
+        except Exception as error:       # no binary for this platform, a library that does not load
+            raise ValueError(f"{instance_name}: {path}: the FMU's library cannot be loaded: {error}") from None
         global _loaded
         _loaded = True
         self._call("fmi2Instantiate", lambda: self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True))

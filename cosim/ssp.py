@@ -19,6 +19,7 @@ import os
 import shutil
 import tempfile
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -235,25 +236,83 @@ def read_system(path: str | Path, fmu_dir: Path | None = None) -> SystemDescript
     """Read an ``.ssp`` archive, an unpacked SSP folder or its ``SystemStructure.ssd``.
 
     Validates the SSD and SSVs against the SSP 1.0 schema. FMUs are looked up relative to the SSD and,
-    failing that, in ``fmu_dir`` (default ``build/fmus``).
+    for a folder or an SSD (not an archive, which must hold its FMUs), failing that in ``fmu_dir``
+    (default ``build/fmus``). An archive is unpacked by :func:`extract_archive` (size limits).
     """
     path = Path(path)
     tmp = None
     if not path.exists():
         raise SspError(f"system file not found: {path}")
-    if path.is_file() and path.suffix == ".ssp":
-        tmp = tempfile.mkdtemp(prefix="abs-cosim-ssp-")
+    archive = path.is_file() and path.suffix == ".ssp"
+    if archive:
+        tmp = extract_archive(path)
         try:
-            with zipfile.ZipFile(path) as zf:
-                zf.extractall(tmp)
-        except zipfile.BadZipFile:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise SspError(f"{path} is not an SSP archive (not a zip file)") from None
-        folder = Path(tmp)
-    elif path.is_dir():
-        folder = path
-    else:
-        folder = path.parent
+            return _read_system(path, Path(tmp), fmu_dir, tmp, archive)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)     # an error never leaves the unpacked archive behind
+            raise
+    return _read_system(path, path if path.is_dir() else path.parent, fmu_dir, None, archive)
+
+
+#: Limits on unpacking an ``.ssp`` (a zip bomb is refused before anything is written): members, the
+#: total unpacked size, and the compression ratio of one member. This project's archives hold 7
+#: members, ~2.3 MB unpacked, ratio < 4.
+MAX_MEMBERS = 1000
+MAX_UNPACKED_BYTES = 200 * 2**20
+MAX_RATIO = 100
+
+
+def extract_archive(path: Path) -> str:
+    """Unpack the ``.ssp`` ``path`` into a new temporary folder (returned; the caller removes it).
+
+    Refused with :class:`SspError` naming the archive and the member: not a zip file, more than
+    :data:`MAX_MEMBERS` members, more than :data:`MAX_UNPACKED_BYTES` unpacked, a member compressed
+    more than :data:`MAX_RATIO` : 1, a member whose data is corrupt (CRC or deflate error), or a member
+    that would land outside the folder. Counted while unpacking, not only from the declared sizes."""
+    tmp = tempfile.mkdtemp(prefix="abs-cosim-ssp-")
+    member = None
+    try:
+        with zipfile.ZipFile(path) as zf:
+            infos = zf.infolist()
+            if len(infos) > MAX_MEMBERS:
+                raise SspError(f"{path}: {len(infos)} members in the archive; at most {MAX_MEMBERS} are allowed")
+            total = 0
+            root = os.path.realpath(tmp)
+            for info in infos:
+                member = info.filename
+                target = os.path.realpath(os.path.join(tmp, member))
+                if os.path.commonpath([root, target]) != root:
+                    raise SspError(f"{path}: member {member!r} would be unpacked outside the archive's folder")
+                if info.is_dir():
+                    os.makedirs(target, exist_ok=True)
+                    continue
+                if info.file_size > MAX_RATIO * max(info.compress_size, 1024):
+                    raise SspError(f"{path}: member {member!r} unpacks to {info.file_size} bytes from "
+                                   f"{info.compress_size} (more than {MAX_RATIO}:1): refused as a zip bomb")
+                os.makedirs(os.path.dirname(target), exist_ok=True)
+                with zf.open(info) as src, open(target, "wb") as dst:
+                    while chunk := src.read(1 << 20):
+                        total += len(chunk)
+                        if total > MAX_UNPACKED_BYTES:
+                            raise SspError(f"{path}: unpacking member {member!r} exceeds "
+                                           f"{MAX_UNPACKED_BYTES // 2**20} MB in all: refused")
+                        dst.write(chunk)
+    except zipfile.BadZipFile as error:
+        shutil.rmtree(tmp, ignore_errors=True)
+        which = f" member {member!r}:" if member else ""
+        raise SspError(f"{path}:{which} not a valid SSP archive ({error})") from None
+    except (zlib.error, EOFError, OSError) as error:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise SspError(f"{path}: member {member!r} cannot be unpacked ({error})") from None
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return tmp
+
+
+def _read_system(path: Path, folder: Path, fmu_dir: Path | None, tmp: str | None, archive: bool
+                 ) -> SystemDescription:
+    """:func:`read_system` once ``folder`` (the unpacked archive, the SSP folder or the SSD's) is known."""
     ssd = path if path.is_file() and path.suffix == ".ssd" else folder / "SystemStructure.ssd"
     if not ssd.exists():
         raise SspError(f"no SystemStructure.ssd in {path}")
@@ -267,9 +326,14 @@ def read_system(path: str | Path, fmu_dir: Path | None = None) -> SystemDescript
     parameters: dict[str, dict[str, Any]] = {}
     for c in system.findall("ssd:Elements/ssd:Component", NS):
         name, source = c.get("name"), c.get("source")
-        candidates = [ssd.parent / source, fmu_dir / Path(source).name]
+        if name in components:
+            raise SspError(f"{ssd}: component name {name!r} is used twice; component names must be unique")
+        # an archive is self-contained: its FMUs are never taken from elsewhere
+        candidates = [ssd.parent / source] + ([] if archive else [fmu_dir / Path(source).name])
         found = next((p for p in candidates if p.exists()), None)
         if found is None:
+            if archive:
+                raise SspError(f"component {name!r}: FMU {source} is not in the archive {path}")
             raise SspError(f"component {name!r}: FMU {source} not found (looked in "
                            f"{', '.join(str(p.parent) for p in candidates)}); run 'abs-cosim build'")
         components[name] = found

@@ -91,8 +91,17 @@ def wiring_problems(components: Mapping[str, Mapping[str, Any]], connections: It
                     parameters: Mapping[str, Iterable[str]] | None = None,
                     types: Collection[str] | None = None) -> list[str]:
     """Every problem of a system's wiring, [] when it can run: the connections
-    (:func:`connection_problems`) and the parameters (:func:`parameter_problems`).
+    (:func:`connection_problems`), the parameters (:func:`parameter_problems`), and no parameter
+    value for an input that a connection drives.
 
     ``components``: component -> {variable name: variable}; ``parameters``: component -> the names
     given values (a mapping of values will do); ``types``: the FMI types the engine can pass."""
-    return connection_problems(components, connections, types) + parameter_problems(components, parameters or {})
+    problems = connection_problems(components, connections, types) + parameter_problems(components, parameters or {})
+    driven = {(c.target, c.input): c for c in connections}
+    for comp, names in (parameters or {}).items():
+        for name in names:
+            if (comp, name) in driven:
+                problems.append(f"parameter {comp}.{name} is a connected input (driven by "
+                                f"{driven[(comp, name)].source}.{driven[(comp, name)].output}): a value "
+                                f"given to it would be overwritten before the first step")
+    return problems

@@ -93,49 +93,64 @@ def _p(*args, **kwargs) -> Parameter:
 
 KMH = 1.0 / 3.6
 
-#: Every parameter of the rig, its friction models and its sensors.
+#: Every parameter of the rig, its friction models and its sensors. Upper bounds (and the lower bounds
+#: above 0) are physical: a wheel of 1 cm to 1 m, an inertia of 1e-5 to 100 kg.m2, a lever moment up
+#: to 1000 N.m (50 times the rig's), friction coefficients of real tyres (mu <= 3): the model describes
+#: a wheel-on-drum rig and a road tyre, and values far beyond make the state overflow (Mg = 1e300 gave
+#: w ~ 2e295 rad/s) or divide by ~0 (r1 = 5e-324 gave NaN) after an accepted initialization.
 RIG_PARAMETERS: tuple[Parameter, ...] = (
     # -- geometry and inertia (Table I of the paper, lost in extraction; values from the manual)
-    _p("r1", 0.0995, "m", MANUAL, "upper (car) wheel radius", low=0.0),
-    _p("r2", 0.099, "m", MANUAL, "lower (road) wheel radius", low=0.0),
-    _p("J1", 7.53e-3, "kg.m2", MANUAL + "; model file 7.5281e-3", "upper wheel inertia", low=0.0),
-    _p("J2", 25.60e-3, "kg.m2", MANUAL + "; model file 25.603e-3", "lower wheel inertia", low=0.0),
+    _p("r1", 0.0995, "m", MANUAL, "upper (car) wheel radius",
+       low=0.01, low_inclusive=True, high=1.0),
+    _p("r2", 0.099, "m", MANUAL, "lower (road) wheel radius",
+       low=0.01, low_inclusive=True, high=1.0),
+    _p("J1", 7.53e-3, "kg.m2", MANUAL + "; model file 7.5281e-3", "upper wheel inertia",
+       low=1e-5, low_inclusive=True, high=100.0),
+    _p("J2", 25.60e-3, "kg.m2", MANUAL + "; model file 25.603e-3", "lower wheel inertia",
+       low=1e-5, low_inclusive=True, high=100.0),
     _p("d1", 1.1874e-4, "kg.m2/s", MANUAL + " mean; model file 1.2e-4", "upper bearing viscous friction",
-       low=0.0, low_inclusive=True),
+       low=0.0, low_inclusive=True, high=1.0),
     _p("d2", 2.1468e-4, "kg.m2/s", MANUAL + " mean; model file 2.25e-4", "lower bearing viscous friction",
-       low=0.0, low_inclusive=True),
+       low=0.0, low_inclusive=True, high=1.0),
     _p("M10", 0.0032, "N.m", MANUAL + "; model file 0.003", "upper bearing static friction torque",
-       low=0.0, low_inclusive=True),
+       low=0.0, low_inclusive=True, high=10.0),
     _p("M20", 0.0925, "N.m", MANUAL + "; model file 0.093", "lower bearing static friction torque",
-       low=0.0, low_inclusive=True),
-    _p("Mg", 19.62, "N.m", MANUAL + "; model file 19.6181", "gravity moment of the balance lever", low=0.0),
-    _p("L", 0.370, "m", MANUAL, "distance from the contact point to the lever axis", low=0.0),
+       low=0.0, low_inclusive=True, high=10.0),
+    _p("Mg", 19.62, "N.m", MANUAL + "; model file 19.6181", "gravity moment of the balance lever",
+       low=0.0, high=1000.0),
+    _p("L", 0.370, "m", MANUAL, "distance from the contact point to the lever axis",
+       low=0.01, low_inclusive=True, high=10.0),
     _p("phi", 65.61, "deg", MANUAL, "angle between the contact normal and the lever line",
        low=0.0, high=90.0, high_inclusive=False),
     # -- brake actuator
     _p("brake_torque_max", 9.03, "N.m", MANUAL + ": b(1) = 15.24 - 6.21",
-       "brake torque limit; the input is clamped to [0, brake_torque_max]", low=0.0),
+       "brake torque limit; the input is clamped to [0, brake_torque_max]", low=0.0, high=1e4),
     _p("brake_lag", False, "", MANUAL, "first-order brake actuator lag (off in the paper's simulations)"),
-    _p("c31", 20.37, "1/s", MANUAL, "brake actuator bandwidth, lag time constant 1/c31", low=0.0),
+    _p("c31", 20.37, "1/s", MANUAL, "brake actuator bandwidth, lag time constant 1/c31",
+       low=0.0, high=1e4),
     # -- regularisation at standstill and lock (Inteco's own simulation model)
-    _p("omega_eps", 1.0, "rad/s", MODEL_FILE, "speed scale of sgn(w) = tanh(w / omega_eps)", low=0.0),
-    _p("v_eps", 1.0, "m/s", MODEL_FILE, "below this combined speed slip and friction fade out", low=0.0),
+    _p("omega_eps", 1.0, "rad/s", MODEL_FILE, "speed scale of sgn(w) = tanh(w / omega_eps)",
+       low=1e-6, low_inclusive=True, high=100.0),
+    _p("v_eps", 1.0, "m/s", MODEL_FILE, "below this combined speed slip and friction fade out",
+       low=1e-6, low_inclusive=True, high=100.0),
     # -- initial condition and stop
     _p("v0", 70.0 * KMH, "m/s", PAPER + ", section V: 70 km/h", "initial car speed (both wheels rolling)",
        low=0.0, low_inclusive=True, high=100.0),
-    _p("stop_speed", 0.01, "m/s", CHOSEN, "the car counts as stopped below this speed", low=0.0),
+    _p("stop_speed", 0.01, "m/s", CHOSEN, "the car counts as stopped below this speed",
+       low=0.0, high=10.0),
     # -- friction model
     _p("friction_model", "inteco", "", CHOSEN, "mu(lambda, V): Inteco polynomial (7) or LuGre (8)",
        choices=("inteco", "lugre")),
     _p("road", "dry", "", CHOSEN, "road condition: scales h(vr) of the LuGre model",
        choices=("dry", "wet", "snow", "ice")),
-    _p("sigma0", 181.54, "1/m", LUGRE, "LuGre bristle stiffness", low=0.0),
-    _p("sigma1", 0.7, "s/m", LUGRE, "LuGre bristle damping", low=0.0, low_inclusive=True),
-    _p("sigma2", 0.0018, "s/m", LUGRE, "LuGre viscous friction", low=0.0, low_inclusive=True),
-    _p("mu_c", 0.8, "1", LUGRE, "LuGre Coulomb friction level", low=0.0),
-    _p("mu_s", 1.55, "1", LUGRE, "LuGre static friction level", low=0.0),
-    _p("v_s", 6.57, "m/s", LUGRE, "LuGre Stribeck speed", low=0.0),
-    _p("patch_length", 0.25, "m", LUGRE, "LuGre contact patch length", low=0.0),
+    _p("sigma0", 181.54, "1/m", LUGRE, "LuGre bristle stiffness", low=0.0, high=1e5),
+    _p("sigma1", 0.7, "s/m", LUGRE, "LuGre bristle damping", low=0.0, low_inclusive=True, high=100.0),
+    _p("sigma2", 0.0018, "s/m", LUGRE, "LuGre viscous friction", low=0.0, low_inclusive=True, high=10.0),
+    _p("mu_c", 0.8, "1", LUGRE, "LuGre Coulomb friction level", low=0.0, high=2.0),
+    _p("mu_s", 1.55, "1", LUGRE, "LuGre static friction level", low=0.0, high=3.0),
+    _p("v_s", 6.57, "m/s", LUGRE, "LuGre Stribeck speed", low=0.0, high=100.0),
+    _p("patch_length", 0.25, "m", LUGRE, "LuGre contact patch length",
+       low=1e-3, low_inclusive=True, high=2.0),
     # -- sensors
     _p("noise_power", 0.0, "1", PAPER + " uses 1e-5 (section V)",
        "band-limited white noise power on the measured slip (Simulink semantics: variance = power / Tn)",

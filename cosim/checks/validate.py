@@ -28,14 +28,81 @@ def fmu_problems(path: Path) -> list[str]:
     return [f"{path}: {p}" for p in compliance.check_fmu(path, fmutool=compliance.fmutool_installed())]
 
 
+#: The parameter a sampled component (the reference, the controllers) refuses every other
+#: communication step than (fmus/abs_cosim_fmi.py, ``SampledSlave.SAMPLE_TIME``).
+SAMPLE_TIME = "Ts"
+
+
 def system_wiring_problems(system, path: Path) -> list[str]:
-    """The connections and parameter sets of a :class:`cosim.ssp.SystemDescription` against its FMUs."""
+    """Everything about a :class:`cosim.ssp.SystemDescription` that the master would refuse before or at
+    its first step, found from the FMUs' model descriptions without running anything: FMUs that cannot
+    be read, the wiring (:func:`cosim.wiring.wiring_problems`: connections, a doubly-driven input, a
+    parameter for an output or a connected input), :func:`run_problems`."""
     from fmpy import read_model_description
 
     from ..wiring import variables, wiring_problems
 
-    components = {name: variables(read_model_description(str(fmu))) for name, fmu in system.components.items()}
-    return [f"{path}: {p}" for p in wiring_problems(components, system.connections, system.parameters)]
+    components, descriptions, problems = {}, {}, []
+    for name, fmu in system.components.items():
+        try:
+            descriptions[name] = read_model_description(str(fmu), validate=True)
+        except Exception as error:
+            problems.append(f"component {name!r}: {Path(fmu).name} is not a valid FMU: "
+                            f"{' '.join(str(error).split()) or type(error).__name__}")
+            continue
+        components[name] = variables(descriptions[name])
+    if problems:
+        return [f"{path}: {p}" for p in problems]
+    problems = wiring_problems(components, system.connections, system.parameters, ("Real", "Integer", "Boolean"))
+    if not problems:
+        problems = run_problems(system, descriptions, components)
+    return [f"{path}: {p}" for p in problems]
+
+
+def run_problems(system, descriptions: Mapping[str, Any], components: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """What the master and the FMUs refuse once the wiring is right: an algebraic loop, a parameter value
+    that is not of its variable's FMI type or outside its declared range, a stop time that is not a
+    whole number of steps, and a step other than a sampled component's sample time."""
+    import math
+
+    from ..master import ConfigurationError, dependency_order
+    from ..slave import _convert
+    from ..wiring import feedthrough
+
+    problems = []
+    try:
+        dependency_order({n: feedthrough(md) for n, md in descriptions.items()}, system.connections)
+    except ConfigurationError as error:
+        problems.append(str(error))
+    for comp, values in system.parameters.items():
+        for name, value in values.items():
+            var = components[comp][name]
+            try:
+                number = _convert(var, value)
+            except ValueError as error:
+                problems.append(f"parameter {comp}.{error}")
+                continue
+            if var.type in ("Real", "Integer"):
+                low, high = (None if x is None else float(x) for x in (var.min, var.max))
+                if (low is not None and number < low) or (high is not None and number > high):
+                    problems.append(f"parameter {comp}.{name} = {value!r} is outside its declared range "
+                                    f"[{var.min}, {var.max}]")
+        ts = values.get(SAMPLE_TIME, components[comp].get(SAMPLE_TIME) and components[comp][SAMPLE_TIME].start)
+        if ts is not None and SAMPLE_TIME in components[comp]:
+            try:
+                ts = float(ts)
+            except (TypeError, ValueError):
+                continue
+            if abs(system.step - ts) > 1e-9 * ts:
+                problems.append(f"component {comp!r}: the communication step {system.step:g} s is not its "
+                                f"sample time {SAMPLE_TIME} = {ts:g} s (it refuses every other step)")
+    steps = (system.stop_time - system.start_time) / system.step
+    if not (math.isfinite(steps) and steps > 0):
+        problems.append(f"stop time {system.stop_time!r} s must be greater than start time {system.start_time!r} s")
+    elif abs(steps - round(steps)) > 1e-6:
+        problems.append(f"stop time {system.stop_time!r} s is not a whole number of communication steps of "
+                        f"{system.step!r} s")
+    return problems
 
 
 def system_problems(path: Path) -> list[str]:

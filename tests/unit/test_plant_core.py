@@ -240,10 +240,12 @@ def test_encoder_speeds_are_differential_quotients():
 # -- bad parameters and inputs ------------------------------------------------------------------------
 
 BAD = [
-    ({"J1": -7.53e-3}, "J1", "(0, inf)"),
-    ({"J1": 0.0}, "J1", "(0, inf)"),
-    ({"r1": -0.0995}, "r1", "(0, inf)"),
-    ({"r1": 0.0}, "r1", "(0, inf)"),
+    ({"J1": -7.53e-3}, "J1", "[1e-05, 100]"),
+    ({"J1": 0.0}, "J1", "[1e-05, 100]"),
+    ({"r1": -0.0995}, "r1", "[0.01, 1]"),
+    ({"r1": 0.0}, "r1", "[0.01, 1]"),
+    ({"r1": 5e-324}, "r1", "[0.01, 1]"),              # gave NaN outputs after an accepted start
+    ({"Mg": 1e300}, "Mg", "(0, 1000]"),               # "stopped" with w ~ 2e295 rad/s
     ({"v0": float("nan")}, "v0", "[0, 100]"),
     ({"friction_model": "lugre", "phi": 30.0}, "phi", ", 90) deg"),
     ({"phi": 20.0}, "phi", ", 90) deg"),
