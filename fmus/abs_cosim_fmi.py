@@ -34,6 +34,7 @@ is logged at error level and refused with fmi2Discard; the state is left as it w
 """
 from __future__ import annotations
 
+import math
 import sys
 import uuid
 from dataclasses import dataclass
@@ -173,7 +174,7 @@ class CoreSlave(Fmi2Slave):
                                        initial=Fmi2Initial.exact, description=var.description, **extra))
 
     def to_xml(self, model_options: dict | None = None) -> Element:
-        root = super().to_xml(model_options or {})
+        root = super().to_xml({**(model_options or {}), **self.capabilities()})
         used = sorted({v.unit for v in self.VARIABLES if v.unit in UNITS and isinstance(v.start, float)})
         if used:
             units = Element("UnitDefinitions")
@@ -285,16 +286,92 @@ class CoreSlave(Fmi2Slave):
         # parameters may still have been set in initialization mode: build the core again
         self.core = self.make_core(self.parameters())
         self._refresh()
+        self.check_outputs_finite()
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         try:
+            self.check_step(current_time, step_size)
             self.advance(current_time, step_size)
         except (ValueError, ArithmeticError) as error:
             self.log(f"{type(self).__name__} refused the step at t = {current_time:.6g} s: {error}",
                      Fmi2Status.error)
             return False
+        self.stepped(current_time, step_size)
         self._dirty = False
         return True
+
+    # -- declared capabilities, the step contract and FMU state ------------------------------------
+    #: Relative tolerance on a communication point: it must be the previous point plus the previous
+    #: step (hosts on an integer-nanosecond clock, such as libcosim, are a few ulps off).
+    TIME_TOLERANCE = 1e-6
+
+    @classmethod
+    def capabilities(cls) -> dict[str, bool]:
+        """The CoSimulation capability flags, as they are: fmi2GetFMUstate/fmi2SetFMUstate restore
+        everything (:meth:`_get_fmu_state`); serialising a state is not supported; a sampled block
+        refuses every step but its sample time, so it cannot handle a variable step."""
+        return {"canGetAndSetFMUstate": True, "canSerializeFMUstate": False,
+                "canHandleVariableCommunicationStepSize": not getattr(cls, "SAMPLE_TIME", None)}
+
+    def check_step(self, current_time: float, step_size: float) -> None:
+        """ValueError (the step is refused with fmi2Discard) for a step that is not a finite number
+        >= 0, a communication point that is not finite, or one that is not the previous point plus the
+        previous step (going back or jumping ahead): the model has no way to represent either."""
+        if not (isinstance(step_size, float) and math.isfinite(step_size) and step_size >= 0.0):
+            raise ValueError(f"communication step {step_size!r} is not allowed: must be a finite number >= 0 s")
+        if not math.isfinite(current_time):
+            raise ValueError(f"communication point {current_time!r} is not allowed: must be finite")
+        expected = getattr(self, "_next_point", None)
+        if expected is not None:
+            tolerance = self.TIME_TOLERANCE * self._last_step + 4 * sys.float_info.epsilon * abs(expected)
+            if abs(current_time - expected) > tolerance:
+                raise ValueError(f"communication point {current_time!r} s is not the end of the previous "
+                                 f"step ({expected!r} s): going back or jumping ahead is not supported")
+
+    def stepped(self, current_time: float, step_size: float) -> None:
+        """Remember where the next communication step has to start."""
+        self._next_point = current_time + step_size
+        self._last_step = step_size
+
+    #: Attributes of an instance that are not its state (pythonfmu's tables, the log, identity).
+    _NOT_STATE = frozenset({"vars", "log_queue", "_get", "_set", "instance_name", "resources", "visible",
+                            "guid", "author", "license", "version", "copyright", "modelName", "description",
+                            "default_experiment"})
+
+    def _get_fmu_state(self):
+        """fmi2GetFMUstate: a deep copy of everything the instance computes with (the core with its
+        random generator, parameters, inputs, pending flags, the next communication point)."""
+        import copy
+
+        return copy.deepcopy({k: v for k, v in vars(self).items() if k not in self._NOT_STATE})
+
+    def _set_fmu_state(self, state):
+        """fmi2SetFMUstate: back to a state from :meth:`_get_fmu_state` (copied again, so one state
+        can be restored any number of times)."""
+        import copy
+
+        for key, value in copy.deepcopy(state).items():
+            setattr(self, key, value)
+        for key in [k for k in vars(self) if k not in self._NOT_STATE and k not in state]:
+            delattr(self, key)             # e.g. a communication point remembered after the state was taken
+
+    @staticmethod
+    def _fmu_state_to_bytes(state) -> bytes:
+        raise NotImplementedError("serialising an FMU state is not supported (canSerializeFMUstate = false)")
+
+    @staticmethod
+    def _fmu_state_from_bytes(data: bytes):
+        raise NotImplementedError("serialising an FMU state is not supported (canSerializeFMUstate = false)")
+
+    def check_outputs_finite(self) -> None:
+        """ArithmeticError naming the first Real output that is NaN or infinite (parameters inside their
+        ranges may still combine into values the model cannot represent)."""
+        for var in self.VARIABLES:
+            if var.causality == "output" and isinstance(var.start, float):
+                value = getattr(self.core, var.name)
+                if not math.isfinite(value):
+                    raise ArithmeticError(f"output {var.name} = {value!r} after initialization: the parameters "
+                                          "give values the model cannot represent")
 
     # -- for subclasses ---------------------------------------------------------------------------
     def make_core(self, params: dict[str, Any]) -> Any:
@@ -332,8 +409,18 @@ class SampledSlave(CoreSlave):
         self._error = None
         return self.CORE(params)
 
+    #: Largest magnitude of an input (every input is a slip, a speed in m/s or rad/s: physically
+    #: below 1e4): beyond it the controllers' arithmetic overflows (inputs >= 1e308 gave
+    #: sliding_variable = inf with fmi2OK), so such an input is refused like a NaN.
+    INPUT_LIMIT = 1e6
+
     def compute(self):
-        self.core.evaluate(*[getattr(self, name) for name in self.INPUT_NAMES])
+        values = [getattr(self, name) for name in self.INPUT_NAMES]
+        for name, value in zip(self.INPUT_NAMES, values):
+            if math.isfinite(value) and abs(value) > self.INPUT_LIMIT:
+                raise ValueError(f"{name} = {value!r} is not allowed: beyond the physical range "
+                                 f"[-{self.INPUT_LIMIT:g}, {self.INPUT_LIMIT:g}]")
+        self.core.evaluate(*values)
 
     def _refresh(self) -> None:
         # the cores check their inputs before changing anything: a refused input keeps the outputs

@@ -105,9 +105,9 @@ def test_lugre_wet_road_open_loop_is_finite_and_stops(fmus):
 
 # -- bad input -----------------------------------------------------------------------------------
 @pytest.mark.parametrize("name, value, expect", [
-    ("J1", -1.0, "J1 = -1.0 is out of range: must be a finite number in (0, inf) kg.m2"),
+    ("J1", -1.0, "J1 = -1.0 is out of range: must be a finite number in [1e-05, 100] kg.m2"),
     ("J1", 0.0, "J1 = 0.0 is out of range"),
-    ("r1", 0.0, "r1 = 0.0 is out of range: must be a finite number in (0, inf) m"),
+    ("r1", 0.0, "r1 = 0.0 is out of range: must be a finite number in [0.01, 1] m"),
     ("r2", -0.1, "r2 = -0.1 is out of range"),
     ("v0", float("nan"), "v0 = nan is out of range: must be a finite number in [0, 100] m/s"),
     ("road", "gravel", "road = 'gravel' is not allowed: must be one of 'dry', 'wet', 'snow', 'ice'"),
