@@ -7,7 +7,7 @@ Layout of one system in the repository (an unpacked SSP)::
 
 The SSD references each FMU as ``resources/<Model>.fmu``. ``abs-cosim build`` packs the folder and the
 built FMUs into ``build/ssp/<name>.ssp``; reading an SSD from the repository folder, where no FMU is
-stored, falls back to ``build/fmus/<Model>.fmu``. Connectors carry the units of the FMU variables;
+stored, falls back to ``build/fmus/<Model>.fmu`` (an ``.ssp`` archive never does: it must hold its FMUs). Connectors carry the units of the FMU variables;
 the communication step (1 ms) is in the default experiment as an OSP annotation (the annotation that
 libcosim reads).
 """
@@ -327,7 +327,7 @@ def _read_system(path: Path, folder: Path, fmu_dir: Path | None, tmp: str | None
     for c in system.findall("ssd:Elements/ssd:Component", NS):
         name, source = c.get("name"), c.get("source")
         if name in components:
-            raise SspError(f"{ssd}: component name {name!r} is used twice; component names must be unique")
+            raise SspError(f"{path}: component name {name!r} is used twice; component names must be unique")
         # an archive is self-contained: its FMUs are never taken from elsewhere
         candidates = [ssd.parent / source] + ([] if archive else [fmu_dir / Path(source).name])
         found = next((p for p in candidates if p.exists()), None)

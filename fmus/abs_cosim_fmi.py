@@ -31,6 +31,10 @@ one process, then a full garbage collection, without a crash).
 Errors: a bad parameter raises in ``exit_initialization_mode`` (pythonfmu reports fmi2Fatal with the
 message, which names the variable and its allowed range, in the FMU log). A bad input or a failed step
 is logged at error level and refused with fmi2Discard; the state is left as it was before the step.
+So is a step that is NaN, infinite or negative, or one that does not start where the previous one
+ended (:meth:`CoreSlave.check_step`). fmi2GetFMUstate/fmi2SetFMUstate deep-copy the instance's state
+(:meth:`CoreSlave._get_fmu_state`); :meth:`CoreSlave.capabilities` gives the matching capability
+flags (pythonfmu's build takes them from its command line: ``--handle-state``, ``--no-variable-step``).
 """
 from __future__ import annotations
 
