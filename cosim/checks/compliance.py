@@ -19,8 +19,6 @@ import re
 import shutil
 import subprocess
 import sys
-import tempfile
-import zipfile
 from pathlib import Path
 
 _ANSI = re.compile(r"\x1b\[[0-9;]*[A-Za-z]")
@@ -125,7 +123,7 @@ def check_fmu(fmu_path: str | Path, fmutool: bool = True) -> list[str]:
 def ssp_problems(path: str | Path) -> list[str]:
     """SSP 1.0 schema problems of a system: an unpacked folder, its ``SystemStructure.ssd`` or a
     packed ``.ssp`` (the SSD and every SSV it binds; :func:`cosim.ssp.validate_folder`)."""
-    from ..ssp import validate_folder
+    from ..ssp import SspError, extract_archive, validate_folder
 
     path = Path(path)
     if not path.exists():
@@ -135,13 +133,11 @@ def ssp_problems(path: str | Path) -> list[str]:
     if path.suffix == ".ssd":
         return validate_folder(path.parent) if path.name == "SystemStructure.ssd" else \
             [f"{path}: an SSP's description must be named SystemStructure.ssd"]
-    tmp = tempfile.mkdtemp(prefix="abs-cosim-ssp-check-")
+    try:       # with the limits on members and sizes of cosim.ssp.extract_archive
+        tmp = extract_archive(path)
+    except SspError as error:
+        return [str(error)]
     try:
-        try:
-            with zipfile.ZipFile(path) as zf:
-                zf.extractall(tmp)
-        except zipfile.BadZipFile:
-            return [f"{path}: not an SSP archive (not a zip file)"]
         problems = validate_folder(Path(tmp))
         return [p.replace(tmp, f"{path}!") for p in problems]
     finally:

@@ -87,12 +87,13 @@ def run_problems(system, descriptions: Mapping[str, Any], components: Mapping[st
                 if (low is not None and number < low) or (high is not None and number > high):
                     problems.append(f"parameter {comp}.{name} = {value!r} is outside its declared range "
                                     f"[{var.min}, {var.max}]")
-        ts = values.get(SAMPLE_TIME, components[comp].get(SAMPLE_TIME) and components[comp][SAMPLE_TIME].start)
-        if ts is not None and SAMPLE_TIME in components[comp]:
-            try:
-                ts = float(ts)
+    for comp, variables in components.items():
+        sample_time = variables.get(SAMPLE_TIME)
+        if sample_time is not None:
+            try:      # the value the parameter set gives, else the FMU's start value
+                ts = float(system.parameters.get(comp, {}).get(SAMPLE_TIME, sample_time.start))
             except (TypeError, ValueError):
-                continue
+                continue                          # reported above as a value of the wrong type
             if abs(system.step - ts) > 1e-9 * ts:
                 problems.append(f"component {comp!r}: the communication step {system.step:g} s is not its "
                                 f"sample time {SAMPLE_TIME} = {ts:g} s (it refuses every other step)")

@@ -174,3 +174,5 @@ def test_an_archive_that_unpacks_to_300_mb_is_refused(cli, tmp_path):
     p = cli("run", bomb)
     assert p.returncode == 2
     one_error_line(p, "resources/zeros.bin", "zip bomb")
+    p = cli("validate", bomb)
+    assert p.returncode == 1 and "resources/zeros.bin" in p.stdout and "zip bomb" in p.stdout, p.stdout
