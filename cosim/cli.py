@@ -123,7 +123,10 @@ def _atomic_write(out: Path, write) -> None:
     failure never leaves a half-written file; symlinks followed, permissions kept, devices written)."""
     from cosim.files import atomic_write
 
-    atomic_write(out, write)
+    try:
+        atomic_write(out, write)
+    except OSError as error:            # e.g. a full disk, or -o /dev/full
+        raise UsageError(f"cannot write {out}: {error.strerror or error}") from None
 
 
 def _parse_params(items: list[str], components: list[str]) -> dict[str, dict[str, str]]:

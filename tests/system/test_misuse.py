@@ -76,6 +76,17 @@ def test_the_same_file_for_results_and_plot_is_refused(cli, packed, tmp_path):
     assert (tmp_path / "a.png").read_text() == "previous"
 
 
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="no /dev/full on this machine")
+def test_a_full_device_is_an_error_naming_it_and_stays_a_device(cli, packed):
+    """-o /dev/full: written in place (never renamed over: as root that replaced the device node)."""
+    import stat
+
+    p = cli("run", "-o", "/dev/full")
+    assert p.returncode == 2
+    one_error_line(p, "/dev/full", "No space left on device")
+    assert stat.S_ISCHR(os.stat("/dev/full").st_mode)
+
+
 def test_a_closed_pipe_ends_the_output_quietly(packed, tmp_path):
     """``abs-cosim run | head -1``: the reader leaves after one line; no error, no traceback."""
     p = subprocess.Popen([sys.executable, "-m", "cosim.cli", "run"], cwd=ROOT, env=ENV,
