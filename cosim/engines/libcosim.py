@@ -462,7 +462,11 @@ class Isolated:
         import sys
 
         root = Path(__file__).resolve().parent.parent
-        self._tmp = tempfile.TemporaryDirectory(prefix="abs-cosim-libcosim-run-")
+        from ..files import ascii_temp_root
+
+        # an ASCII path: libcosim unpacks the FMUs under the child's TMPDIR, and pythonfmu cannot load
+        # an FMU from a non-ASCII folder (cosim.files.ascii_temp_root)
+        self._tmp = tempfile.TemporaryDirectory(prefix="abs-cosim-libcosim-run-", dir=ascii_temp_root())
         self.out = Path(self._tmp.name)
         request = {"path": str(path.resolve()), "stop_time": stop_time,
                    "stop_when": list(stop_when) if stop_when else None, "step": step}

@@ -191,3 +191,22 @@ def test_cli_validate_engine_libcosim(packed):
                         "--stop-time", "0.2"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stdout + p.stderr
     assert "AGREE (tolerance 0" in p.stdout and "0 problem(s) in 1 system(s)" in p.stdout
+
+
+def test_a_non_ascii_tmpdir_still_runs_libcosim(fmus, tmp_path):
+    """libcosim unpacks the FMUs under its process's TMPDIR; pythonfmu cannot load them from a non-ASCII
+    folder, so the engine's child gets an ASCII one (cosim.files.ascii_temp_root). Before, the
+    comparison below failed (libcosim's run ended without a result) whenever TMPDIR was not ASCII."""
+    import os
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[2]
+    odd = tmp_path / "temp ä€"
+    odd.mkdir()
+    env = {**os.environ, "PYTHONPATH": str(root), "TMPDIR": str(odd), "OPENBLAS_NUM_THREADS": "1"}
+    p = subprocess.run([sys.executable, "-m", "cosim.cli", "validate", "--engine", "libcosim", "gsmc-constant",
+                        "--stop-time", "0.2"], cwd=root, env=env, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "0 problem(s) in 1 system(s)" in p.stdout
+    assert os.listdir(odd) == []
