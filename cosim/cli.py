@@ -2,7 +2,8 @@
 
 Exit codes: 0 success; 1 a simulation that failed (results up to the failure are still written);
 2 a usage or input error (one line on stderr, no traceback unless ``--debug``); ``validate`` exits
-with the number of problems it found.
+with the number of problems it found; 130 after Ctrl-C and 143 after SIGTERM (a run stops between
+two steps, its rows so far go to ``<output>.interrupted<suffix>``, the output itself is untouched).
 """
 from __future__ import annotations
 
