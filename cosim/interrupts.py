@@ -105,3 +105,17 @@ def terminate_as_interrupt() -> None:
         def raise_interrupted(signum, _frame):
             raise Interrupted(signum)
         signal.signal(signal.SIGTERM, raise_interrupted)
+
+
+def handles(pid: int, signum: int) -> bool:
+    """True when process ``pid`` has a handler installed for ``signum`` (Linux: the SigCgt mask of
+    /proc/<pid>/status). Tests use it to signal a command line only once it handles the signal: a
+    signal during the interpreter's own start-up ends it the default way, before any of its code ran."""
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("SigCgt:"):
+                    return bool(int(line.split()[1], 16) >> (signum - 1) & 1)
+    except OSError:
+        pass
+    return False

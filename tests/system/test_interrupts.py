@@ -7,9 +7,10 @@ the signal is held while FMUs run, the master stops between two steps, the FMUs 
 rows so far go to ``<output stem>.interrupted.csv``; the exit code is 128 + the signal number.
 
 Each try is a fresh ``python -m cosim.cli run --v0 300`` (about 6900 steps: a longer window while the
-FMUs step) signalled at a random time from 0.15 s after its start (before that the interpreter itself
-is still starting, where Python's own handler applies) to the duration of the reference run (tries
-that finish first exit 0 and write the same result).
+FMUs step), signalled at a random time between the moment it handles SIGTERM (the CLI's first act,
+read from /proc/<pid>/status by cosim.interrupts.handles; before it the interpreter itself is still
+starting and ends the default way, with nothing loaded or written) and the duration of the reference
+run (tries that finish first exit 0 and write the same result).
 12 tries per signal, 24 in all, so an outcome that happens in 1 of 8 tries is missed with probability
 (7/8)^24 < 5 %. The random times are seeded so that a failure can be replayed.
 """
@@ -19,9 +20,12 @@ import random
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
+
+from cosim.interrupts import handles
 
 ROOT = Path(__file__).resolve().parents[2]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT), "OPENBLAS_NUM_THREADS": "1"}
@@ -41,8 +45,6 @@ def digest(path: Path) -> str:
 @pytest.fixture(scope="module")
 def reference(fmus, tmp_path_factory):
     """The full result of the default run: what ``-o`` holds before every interrupted try."""
-    import time
-
     out = tmp_path_factory.mktemp("reference") / "results.csv"
     start = time.perf_counter()
     p = run_cli(*RUN, "-o", out)
@@ -64,8 +66,11 @@ def test_a_signal_during_run_stops_cleanly_and_keeps_the_previous_output(referen
         partial.unlink(missing_ok=True)
         before = digest(out)
         p = run_cli(*RUN, "-o", out)
+        started = time.perf_counter()
+        while not handles(p.pid, signal.SIGTERM) and p.poll() is None and time.perf_counter() - started < 60:
+            time.sleep(0.002)
         try:
-            p.wait(timeout=rng.uniform(0.15, max(duration, 0.3)))
+            p.wait(timeout=rng.uniform(0.0, max(duration, 0.3)))
         except subprocess.TimeoutExpired:
             p.send_signal(signum)
         _, stderr = p.communicate(timeout=30)      # a hang guard, not a speed check
