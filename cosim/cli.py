@@ -458,9 +458,9 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = None
     try:
-        from cosim.interrupts import terminate_as_interrupt
+        from cosim.interrupts import install_command_line_handlers
 
-        terminate_as_interrupt()      # SIGTERM: clean-up blocks run, exit code 143
+        install_command_line_handlers()     # SIGINT/SIGTERM: clean-up blocks run, exit code 130/143
         ap = parser()
         args = ap.parse_args(argv)
         if not getattr(args, "func", None):
@@ -474,7 +474,12 @@ def main(argv: list[str] | None = None) -> int:
         print("abs-cosim: interrupted", file=sys.stderr)
         return getattr(stop, "exit_code", 130)
     except Exception as error:  # one line for the user; the traceback with --debug
-        if args is None or args.debug:
+        from cosim.interrupts import received
+
+        if received() is not None:       # an interrupt that C code (an import) turned into another error
+            print("abs-cosim: interrupted", file=sys.stderr)
+            return 128 + received()
+        if getattr(args, "debug", False):
             raise
         from cosim.build import BuildError
         from cosim.master import ConfigurationError

@@ -28,6 +28,7 @@ _depth = 0
 _pending: int | None = None
 _count = 0
 _previous: dict[int, Any] = {}
+_received: int | None = None
 
 
 class Interrupted(KeyboardInterrupt):
@@ -50,9 +51,11 @@ def pending() -> int | None:
 
 
 def _record(signum, _frame) -> None:
-    global _pending, _count
+    global _pending, _count, _received
     if _pending is None:
         _pending = signum
+    if _received is None:
+        _received = signum
     _count += 1
     if _count >= 3:           # the user insists: stop waiting for a safe point
         _restore()
@@ -96,15 +99,28 @@ def hold() -> Iterator[None]:
                 raise Interrupted(signum)
 
 
-def terminate_as_interrupt() -> None:
-    """Make SIGTERM raise :class:`Interrupted` like Ctrl-C does (for a command line: clean-up blocks
-    run and the exit code is 143, instead of dying at once with temp folders left)."""
+def received() -> int | None:
+    """The first SIGINT/SIGTERM this module's handlers (held or not) received in this process, or None."""
+    return _received
+
+
+def install_command_line_handlers() -> None:
+    """For a command line: SIGINT and SIGTERM raise :class:`Interrupted` (so clean-up blocks run and the
+    exit code is 130 or 143, instead of dying at once from SIGTERM with temp folders left), and the
+    signal is remembered (:func:`received`): C code that imports a module can turn the exception into
+    an ImportError, which the command line must still report as the interrupt it was."""
     if threading.current_thread() is not threading.main_thread():
         return
-    if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
-        def raise_interrupted(signum, _frame):
-            raise Interrupted(signum)
-        signal.signal(signal.SIGTERM, raise_interrupted)
+
+    def raise_interrupted(signum, _frame):
+        global _received
+        if _received is None:
+            _received = signum
+        raise Interrupted(signum)
+
+    for signum in SIGNALS:
+        if signal.getsignal(signum) in (signal.SIG_DFL, signal.default_int_handler):
+            signal.signal(signum, raise_interrupted)
 
 
 def handles(pid: int, signum: int) -> bool:
