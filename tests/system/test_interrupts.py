@@ -80,7 +80,8 @@ def test_a_signal_during_run_stops_cleanly_and_keeps_the_previous_output(referen
         assert digest(out) == before, stderr                   # the run is deterministic: rc 0 rewrites the same
         if p.returncode and partial.exists():
             rows = partial.read_text().splitlines()
-            assert 1 <= len(rows) - 1 < len(reference_rows) - 1
+            # all rows when the signal came after the last step, before the run returned
+            assert 1 <= len(rows) - 1 <= len(reference_rows) - 1
             assert rows == reference_rows[:len(rows)]          # the rows so far are the full run's first rows
             assert f"{partial}" in stderr
     assert outcomes.count(128 + signum) >= TRIES // 2, outcomes   # most tries were really interrupted
