@@ -2,9 +2,13 @@
 
 "When the velocity of the vehicle decreases below a minimum value, the ABS controller is switched off,
 and the regular brakes are applied": below ``v_min`` the controllers output the full brake torque.
-The switch is latched: once the car speed has been below ``v_min`` at a committed step, the ABS stays
-off, so that a speed hovering around ``v_min`` cannot make the torque chatter between the control law
-and full braking.
+The switch is latched: once the car speed has been below ``v_min`` at a committed step *after the ABS
+has been on* (a committed step at a speed >= ``v_min``), the ABS stays off, so that a speed hovering
+around ``v_min`` cannot make the torque chatter between the control law and full braking. A speed below
+``v_min`` before the ABS was ever on does not latch: a master that starts the inputs at 0 and steps
+without an initial exchange (cofmupy) would otherwise latch the ABS off at t = 0 for the whole stop
+(a locked wheel). In a stop that starts above ``v_min`` (every scenario) both rules give the same
+torque; a stop that starts below ``v_min`` brakes fully throughout under both.
 
 Default ``v_min`` = 3 m/s (:data:`controllers.parameters.V_MIN`); the paper gives no number. Why:
 the loop gain of the slip dynamics grows like 1 / V (d(dlambda/dt)/dTB = r1 (1 - A c) / (omega2 r2 J1),
@@ -45,20 +49,25 @@ class LowSpeedSwitch:
         Minimum car speed for the ABS [m/s]; 0 keeps the ABS on down to standstill.
 
     ``active(V)`` tells whether the ABS acts at speed ``V`` without changing the latch; ``commit(V)``
-    latches the switch off if ``V < v_min``.
+    arms the switch if ``V >= v_min`` and latches an armed switch off if ``V < v_min``.
     """
 
-    __slots__ = ("v_min", "latched_off")
+    __slots__ = ("v_min", "latched_off", "armed")
 
     def __init__(self, v_min: float):
         self.v_min = float(v_min)
         self.latched_off = False
+        self.armed = False          # the ABS has been on at a committed step
 
     def active(self, vehicle_speed: float) -> bool:
         """True if the ABS acts: not latched off and ``vehicle_speed >= v_min``."""
         return not self.latched_off and vehicle_speed >= self.v_min
 
     def commit(self, vehicle_speed: float) -> None:
-        """Latch the switch off if ``vehicle_speed < v_min``."""
+        """Latch the switch off if ``vehicle_speed < v_min`` and the ABS has been on; else arm it when
+        ``vehicle_speed >= v_min``."""
         if vehicle_speed < self.v_min:
-            self.latched_off = True
+            if self.armed:
+                self.latched_off = True
+        else:
+            self.armed = True

@@ -7,9 +7,28 @@ Layout of one system in the repository (an unpacked SSP)::
 
 The SSD references each FMU as ``resources/<Model>.fmu``. ``abs-cosim build`` packs the folder and the
 built FMUs into ``build/ssp/<name>.ssp``; reading an SSD from the repository folder, where no FMU is
-stored, falls back to ``build/fmus/<Model>.fmu``. Connectors carry the units of the FMU variables;
-the communication step (1 ms) is in the default experiment as an OSP annotation (the annotation that
-libcosim reads).
+stored, falls back to ``build/fmus/<Model>.fmu``. Connectors carry the units of the FMU variables.
+
+What other engines need, side by side (docs/HOSTS.md has the measurements):
+
+* **Names.** The SSD's model and system names are identifiers (:func:`ssd_name`: ``gsmc-constant`` ->
+  ``gsmc_constant``; OMSimulator refuses any other name: ``"gsmc-constant" is not a valid ident``). The
+  folder, the ``.ssp`` file and the CLI keep the registry name; :func:`read_system` maps an SSD name
+  back to its registry name.
+* **Step.** The communication step (1 ms) is written twice: in the default experiment as the OSP
+  annotation (libcosim; ecos takes the step from its API) and in the system as OMSimulator's
+  ``org.openmodelica`` annotation (a fixed-step "oms-ma" master; without it OMSimulator picks a system
+  type it then cannot run). The reader takes the OSP one and refuses an SSD where they differ.
+* **Parameter sets.** Every SSV carries the same name, :data:`PARAMETER_SET`. ecos groups SSV values by
+  that name and applies one named set (``init(parameter_set="scenario")``); with the three different
+  names of earlier versions no single name covered all components. ecos 0.7.2 applies *no* set on a
+  plain ``init()`` (its ``simulation::init`` applies one only when a name is given), so the name must
+  be passed; the FMUs' start values are the defaults, not the scenario (noise, reference mode).
+* **String parameters.** OMSimulator imports Real, Integer and Boolean SSV values and logs "Unknown
+  ParameterBinding-type" for any other (``Values::importStartValuesHelper``). A String value equal to
+  the FMU's start value is therefore left out of the SSV: every host starts from that value anyway
+  (``friction_model = "inteco"``, ``mode = "constant"``). The velocity systems' ``mode = "velocity"``
+  differs from the start value and stays a String: OMSimulator cannot apply it (docs/HOSTS.md).
 """
 from __future__ import annotations
 
@@ -33,11 +52,34 @@ NS = {
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
     "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
     "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+    "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd",
 }
 for _prefix, _uri in NS.items():
     ET.register_namespace(_prefix, _uri)
 
 OSP_ANNOTATION = "com.opensimulationplatform"
+#: OMSimulator's vendor annotation (its ``oms::ssp::Draft20180219::annotation_type``). OMSimulator reads
+#: only the *first* annotation of a system, so it is the system's only one.
+OMS_ANNOTATION = "org.openmodelica"
+#: The one parameter-set name of every SSV (what ``ecos`` is told to apply; see the module docstring).
+PARAMETER_SET = "scenario"
+
+
+def ssd_name(system: str) -> str:
+    """The identifier form of a system name used inside the SSD (``gsmc-constant`` -> ``gsmc_constant``)."""
+    ident = system.replace("-", "_")
+    if not ident.isidentifier():
+        raise SspError(f"system name {system!r} is not allowed: with '-' read as '_' it must be an "
+                       f"identifier (letters, digits, '_', '-'; not starting with a digit)")
+    return ident
+
+
+def _system_name(ident: str | None) -> str | None:
+    """Registry name of an SSD name (inverse of :func:`ssd_name` for the registry's systems)."""
+    for name in registry.SYSTEMS:
+        if ident == ssd_name(name):
+            return name
+    return ident
 
 
 def _q(prefix: str, tag: str) -> str:
@@ -75,6 +117,8 @@ def _ssv(name: str, values: dict[str, Any], md) -> ET.Element:
     variables = {v.name: v for v in md.modelVariables}
     for var, value in values.items():
         v = variables[var]
+        if v.type == "String" and value == v.start:
+            continue        # OMSimulator cannot import ssv:String; the FMU starts from this value
         p = ET.SubElement(params, _q("ssv", "Parameter"), name=var)
         if v.type == "Real":
             attrib = {"value": _number(value)}
@@ -103,8 +147,9 @@ def write_system(name: str, folder: Path, fmu_dir: Path = FMU_DIR) -> Path:
     controller, reference = registry.system(name)
     models = scenario.components(controller)
     values = scenario.scenario(controller, reference)
-    root = ET.Element(_q("ssd", "SystemStructureDescription"), version="1.0", name=name)
-    system = ET.SubElement(root, _q("ssd", "System"), name=name, description=(
+    ident = ssd_name(name)
+    root = ET.Element(_q("ssd", "SystemStructureDescription"), version="1.0", name=ident)
+    system = ET.SubElement(root, _q("ssd", "System"), name=ident, description=(
         f"ABS slip control on the Inteco rig: {controller.upper()} controller, {reference} reference slip "
         f"(Oniz, Kayacan, Kaynak 2009, section V)"))
     elements = ET.SubElement(system, _q("ssd", "Elements"))
@@ -116,11 +161,15 @@ def write_system(name: str, folder: Path, fmu_dir: Path = FMU_DIR) -> Path:
         used_units |= _connectors(node, md)
         bindings = ET.SubElement(node, _q("ssd", "ParameterBindings"))
         ET.SubElement(bindings, _q("ssd", "ParameterBinding"), source=f"resources/{component}.ssv")
-        _write_xml(_ssv(f"{name} {component}", values[component], md), folder / "resources" / f"{component}.ssv")
+        _write_xml(_ssv(PARAMETER_SET, values[component], md), folder / "resources" / f"{component}.ssv")
     conns = ET.SubElement(system, _q("ssd", "Connections"))
     for c in scenario.CONNECTIONS:
         ET.SubElement(conns, _q("ssd", "Connection"), startElement=c.source, startConnector=c.output,
                       endElement=c.target, endConnector=c.input)
+    oms = ET.SubElement(ET.SubElement(system, _q("ssd", "Annotations")), _q("ssc", "Annotation"), type=OMS_ANNOTATION)
+    info = ET.SubElement(ET.SubElement(oms, _q("oms", "Annotations")), _q("oms", "SimulationInformation"))
+    ET.SubElement(info, _q("oms", "FixedStepMaster"), description="oms-ma", stepSize=_number(scenario.STEP),
+                  relativeTolerance="0.0001")
     units = ET.SubElement(root, _q("ssd", "Units"))
     for unit in sorted(used_units):
         u = ET.SubElement(units, _q("ssc", "Unit"), name=unit)
@@ -223,6 +272,13 @@ def _parameter_value(p: ET.Element, where: str) -> Any:
     raise SspError(f"{where}: parameter {p.get('name')!r} has no supported value type")
 
 
+def _float(text: str | None, where: Path, attribute: str) -> float:
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        raise SspError(f"{where}: {attribute} = {text!r} is not a number of seconds") from None
+
+
 def read_ssv(path: Path) -> dict[str, Any]:
     problems = schema_problems(path, "SystemStructureParameterValues.xsd")
     if problems:
@@ -298,10 +354,17 @@ def read_system(path: str | Path, fmu_dir: Path | None = None) -> SystemDescript
         stop_time = float(experiment.get("stopTime", scenario.STOP_TIME))
         node = experiment.find("ssd:Annotations/ssc:Annotation/osp:Algorithm/osp:FixedStepAlgorithm", NS)
         if node is not None:
-            step = float(node.get("baseStepSize"))
+            step = _float(node.get("baseStepSize"), ssd, "baseStepSize")
+    oms = system.find("ssd:Annotations/ssc:Annotation/oms:Annotations/oms:SimulationInformation/"
+                      "oms:FixedStepMaster", NS)
+    if oms is not None and oms.get("stepSize") is not None:
+        oms_step = _float(oms.get("stepSize"), ssd, "stepSize")
+        if oms_step != step:
+            raise SspError(f"{ssd}: the OMSimulator step {oms_step!r} s differs from the OSP step {step!r} s: "
+                           f"every engine must run the same communication step")
     if not (math.isfinite(step) and step > 0):
         raise SspError(f"{ssd}: step = {step!r} is not allowed: the communication step must be > 0 s")
-    return SystemDescription(root.get("name"), components, connections, parameters, step, start_time,
+    return SystemDescription(_system_name(root.get("name")), components, connections, parameters, step, start_time,
                              stop_time, folder, tmp)
 
 

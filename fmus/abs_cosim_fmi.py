@@ -28,12 +28,30 @@ corrupts the heap after a few such instances. FMI 2.0 allows no further call aft
 ``cosim.slave.FmuSlave`` leaves such an instance allocated (measured: 30 refused initializations in
 one process, then a full garbage collection, without a crash).
 
+Call sequences of other hosts (every one legal in FMI 2.0; docs/HOSTS.md):
+
+* **Parameters set in Initialization Mode** (ecos sets them after fmi2EnterInitializationMode and reads
+  outputs before leaving) mark the core stale; the next read there rebuilds it from the parameters, so
+  outputs read in Initialization Mode always reflect every parameter set so far. A parameter that
+  cannot build a core leaves the previous outputs and is reported when the mode is left.
+* **A zero-length step** (OMSimulator's last step can be 0 s) is a no-op: fmi2OK, state and outputs
+  unchanged. NaN, infinite and negative steps stay refused (fmi2Discard, logged).
+* **A short step** (OMSimulator's last step can be a few 1e-13 s) is integrated by the plant like any
+  step. A sampled controller (a ``SAMPLE_TIME``) cannot take part of a sample: it holds its output and
+  state over a step shorter than the sample time and then refuses any further non-zero step (its
+  sample grid is lost; a master stepping at Ts / 2 is told so instead of getting a wrong loop).
+* **Input start values** are the scenario's initial operating point (:data:`INPUT_STARTS`): a host that
+  steps without an initial exchange (cofmupy) gives the controllers the car's 70 km/h, not 0 m/s.
+* **Start values** are written with ``repr`` (shortest exact form), not pythonfmu's 16 digits, so a host
+  that sets every start value from the model description sets the exact default.
+
 Errors: a bad parameter raises in ``exit_initialization_mode`` (pythonfmu reports fmi2Fatal with the
 message, which names the variable and its allowed range, in the FMU log). A bad input or a failed step
 is logged at error level and refused with fmi2Discard; the state is left as it was before the step.
 """
 from __future__ import annotations
 
+import math
 import sys
 import uuid
 from dataclasses import dataclass
@@ -74,8 +92,11 @@ class _UnitReal(Real):
 
     def to_xml(self) -> Element:
         node = super().to_xml()
+        real = node.find("Real")
         if self._unit:
-            node.find("Real").set("unit", self._unit)
+            real.set("unit", self._unit)
+        if self.start is not None:
+            real.set("start", repr(float(self.start)))
         return node
 
 
@@ -100,9 +121,28 @@ def table_vars(table, skip: tuple[str, ...] = ()) -> tuple[Var, ...]:
     return plant_parameter_vars(table.values(), skip)
 
 
+def input_starts() -> dict[str, float]:
+    """Start values of the inputs: the plant's default initial operating point, from its defaults.
+
+    The car at v0 with the wheels rolling (omega1 = v0 / r1, omega2 = v0 / r2, slip 0), the default
+    reference slip; the plant's brake torque 0. So a controller stepped before any input was set (a
+    master without an initial exchange) sees the state the plant starts in, not a car at 0 m/s.
+    """
+    from controllers.parameters import REFERENCE_PARAMETERS
+    from plant.parameters import RIG_PARAMETERS
+
+    rig = {p.name: p.value for p in RIG_PARAMETERS}
+    v0 = float(rig["v0"])
+    return {"slip": 0.0, "slip_ref": float(REFERENCE_PARAMETERS["constant_slip"].value),
+            "omega1": v0 / float(rig["r1"]), "omega2": v0 / float(rig["r2"]), "vehicle_speed": v0,
+            "brake_torque": 0.0}
+
+
 def port_vars(ports: dict, causality: str, booleans: tuple[str, ...] = ()) -> tuple[Var, ...]:
-    """FMU inputs or outputs from a {name: (unit, description)} table."""
-    return tuple(Var(name, causality, False if name in booleans else 0.0, unit, text)
+    """FMU inputs or outputs from a {name: (unit, description)} table; inputs start at
+    :func:`input_starts`."""
+    starts = input_starts() if causality == "input" else {}
+    return tuple(Var(name, causality, False if name in booleans else float(starts.get(name, 0.0)), unit, text)
                  for name, (unit, text) in ports.items())
 
 
@@ -140,6 +180,8 @@ class CoreSlave(Fmi2Slave):
         table = ";".join(f"{v.name}:{v.causality}:{type(v.start).__name__}:{v.unit}" for v in self.VARIABLES)
         self.guid = uuid.uuid5(_NS, f"{name}/{__version__}/{table}")
         self._dirty = False
+        self._initializing = False     # in Initialization Mode
+        self._stale = False            # a parameter was set there since the core was built
         for var in self.VARIABLES:
             self._declare(var)
         self._tables()
@@ -167,10 +209,15 @@ class CoreSlave(Fmi2Slave):
                                                     else Fmi2Variability.discrete),
                                        description=var.description, setter=setter, **extra))
         else:
+            def setter(value, name=name):
+                setattr(self, name, value)
+                if self._initializing:
+                    self._stale = True
             self.register_variable(cls(name, start=var.start, causality=Fmi2Causality.parameter,
                                        variability=(Fmi2Variability.tunable if var.tunable
                                                     else Fmi2Variability.fixed),
-                                       initial=Fmi2Initial.exact, description=var.description, **extra))
+                                       initial=Fmi2Initial.exact, description=var.description,
+                                       setter=setter, **extra))
 
     def to_xml(self, model_options: dict | None = None) -> Element:
         root = super().to_xml(model_options or {})
@@ -213,6 +260,8 @@ class CoreSlave(Fmi2Slave):
                 self._set[kind][vr] = var.setter
 
     def _fast_get(self, kind, vrs):
+        if self._stale:
+            self._rebuild()
         if self._dirty and self.FEEDTHROUGH:
             self._refresh()
         table, core = self._get[kind], self.core
@@ -263,6 +312,8 @@ class CoreSlave(Fmi2Slave):
 
     def _output(self, name: str) -> Any:
         """An output: the core's attribute of that name (feedthrough models refresh it first)."""
+        if self._stale:
+            self._rebuild()
         if self._dirty and self.FEEDTHROUGH:
             self._refresh()
         return getattr(self.core, name)
@@ -272,21 +323,40 @@ class CoreSlave(Fmi2Slave):
         self._dirty = False
 
     # -- FMI life cycle ---------------------------------------------------------------------------
+    def _rebuild(self) -> None:
+        """Build the core again from the parameters set in Initialization Mode (outputs read there must
+        reflect them); a parameter that cannot build one keeps the last outputs until the mode is left,
+        where it is reported."""
+        self._stale = False
+        try:
+            core = self.make_core(self.parameters())
+        except (ValueError, ArithmeticError):
+            return
+        self.core = core
+        self._dirty = True
+        self._refresh()
+
     def enter_initialization_mode(self):
         # outputs read in initialization mode (e.g. by a container FMU that passes its connections
         # then) must already reflect the parameters; a bad one is reported when leaving the mode
-        try:
-            self.core = self.make_core(self.parameters())
-            self._refresh()
-        except (ValueError, ArithmeticError):
-            pass
+        self._initializing = True
+        self._stale = True
+        self._rebuild()
 
     def exit_initialization_mode(self):
-        # parameters may still have been set in initialization mode: build the core again
+        # the core is built once more from the final parameters: a bad one raises here (fmi2Fatal)
+        self._initializing = self._stale = False
         self.core = self.make_core(self.parameters())
         self._refresh()
 
     def do_step(self, current_time: float, step_size: float) -> bool:
+        if step_size == 0.0:
+            # FMI 2.0 allows a zero-length step (OMSimulator's last one can be): nothing changes
+            return True
+        if not (step_size > 0.0 and math.isfinite(step_size)):
+            self.log(f"{type(self).__name__} refused the step at t = {current_time:.6g} s: step = "
+                     f"{step_size!r} is not allowed: must be a finite number >= 0 s", Fmi2Status.error)
+            return False
         try:
             self.advance(current_time, step_size)
         except (ValueError, ArithmeticError) as error:
@@ -326,10 +396,12 @@ class SampledSlave(CoreSlave):
 
     def __init__(self, **kwargs):
         self._error: str | None = None
+        self._short: float | None = None     # length of a step shorter than the sample time, if any
         super().__init__(**kwargs)
 
     def make_core(self, params):
         self._error = None
+        self._short = None
         return self.CORE(params)
 
     def compute(self):
@@ -348,6 +420,14 @@ class SampledSlave(CoreSlave):
     def advance(self, current_time, step_size):
         if self.SAMPLE_TIME:
             ts = getattr(self, self.SAMPLE_TIME)
+            if self._short is not None:
+                raise ValueError(f"communication step {step_size:.9g} s after a short step of "
+                                 f"{self._short:.9g} s: the controller holds its output over a step shorter "
+                                 f"than {self.SAMPLE_TIME} = {ts:.9g} s only as the last step")
+            if 0.0 < step_size < ts * (1.0 - 1e-9) and math.isfinite(step_size):
+                # a short (last) step: a sampled controller holds its output and its state
+                self._short = step_size
+                return
             if abs(step_size - ts) > 1e-9 * ts:
                 raise ValueError(f"communication step {step_size:.9g} s is not the sample time "
                                  f"{self.SAMPLE_TIME} = {ts:.9g} s")
@@ -383,7 +463,7 @@ class ReferenceSlave(SampledSlave):
         from controllers.reference import OUTPUTS
 
         cls.INPUT_NAMES = ("vehicle_speed",)
-        cls.VARIABLES = (Var("vehicle_speed", "input", 0.0, "m/s", "car speed"), *port_vars(OUTPUTS, "output"),
+        cls.VARIABLES = (Var("vehicle_speed", "input", input_starts()["vehicle_speed"], "m/s", "car speed"), *port_vars(OUTPUTS, "output"),
                          *table_vars(cls.CORE.PARAMETERS))
 
 
@@ -411,7 +491,9 @@ class RigSlave(CoreSlave):
     def advance(self, current_time, step_size):
         # libcosim (integer-ns clock) and fmpy.simulate_fmu pass t_(k+1) - t_k computed in doubles, a
         # few ulps off h (cosim.master passes h itself): a step that is a whole number of nanoseconds up
-        # to that rounding (1e-3 ns) is taken as that number; any other step is used as given
+        # to that rounding (1e-3 ns) is taken as that number; any other step is used as given (also one
+        # shorter than 1 ns, such as OMSimulator's last step of a few 1e-13 s: it is integrated)
         ns = step_size * 1e9
         whole = round(ns)
-        self.core.step(self.brake_torque, whole / 1e9 if abs(ns - whole) < 1e-3 else step_size, current_time)
+        snapped = whole >= 1 and abs(ns - whole) < 1e-3
+        self.core.step(self.brake_torque, whole / 1e9 if snapped else step_size, current_time)

@@ -94,12 +94,24 @@ def test_osp_step_annotation_reads_back_as_1ms(name):
     assert float(node.get("baseStepSize")) == 1e-3
 
 
-def test_read_system_gives_the_scenario_and_the_wiring():
+def test_read_system_gives_the_scenario_and_the_wiring(fmus):
     """The SSVs read back as cosim.scenario.scenario (the SSV bytes are checked above; this checks the
-    reader) and the connections as cosim.scenario.CONNECTIONS."""
+    reader) and the connections as cosim.scenario.CONNECTIONS. A String value equal to the FMU's start
+    value is left out of the SSV (OMSimulator cannot import ssv:String; cosim/ssp.py): the FMU's start
+    values completed by the SSV give the scenario, and only such Strings are missing."""
+    from fmpy import read_model_description
+
     for name, (controller, reference) in registry.SYSTEMS.items():
         system = ssp.read_system(ssp.SSP_SOURCES / name)
-        assert system.parameters == scenario.scenario(controller, reference), name
+        expected = scenario.scenario(controller, reference)
+        for comp, values in expected.items():
+            md = read_model_description(str(system.components[comp]))
+            variables = {v.name: v for v in md.modelVariables}
+            missing = {k: v for k, v in values.items() if k not in system.parameters[comp]}
+            assert all(variables[k].type == "String" and variables[k].start == v for k, v in missing.items()), \
+                (name, comp, missing)
+            assert {**missing, **system.parameters[comp]} == values, (name, comp)
+        assert system.name == name              # the SSD's identifier name maps back to the registry name
         assert system.connections == list(scenario.CONNECTIONS), name
         assert sorted(system.components) == ["controller", "plant", "reference"]
 

@@ -123,17 +123,28 @@ def test_commit_before_any_evaluate_raises():
 
 
 def test_low_speed_switch_latches():
-    """Below v_min: full torque, abs_active False; evaluate alone does not latch, commit does, and
-    the ABS stays off when the speed rises again (latched)."""
+    """Below v_min: full torque, abs_active False; evaluate alone does not latch, commit does once the
+    ABS has been on at a committed step, and the ABS stays off when the speed rises again (latched)."""
     ctrl = PID({"v_min": 3.0})
     assert ctrl.evaluate(0.2, 0.2, W1, W2, 2.9) == 9.03
     assert ctrl.abs_active is False
     ctrl.evaluate(0.2, 0.2, W1, W2, 3.0)
     assert ctrl.abs_active is True                 # V == v_min is not below it; nothing latched yet
+    ctrl.commit()                                  # the ABS has been on
     ctrl.evaluate(0.2, 0.2, W1, W2, 2.9)
     ctrl.commit()
     assert ctrl.evaluate(0.2, 0.2, W1, W2, 10.0) == 9.03
     assert ctrl.abs_active is False
+
+
+def test_low_speed_switch_does_not_latch_before_the_abs_was_on():
+    """A first committed step at 0 m/s (a master without initial exchange starts the inputs at 0) gives
+    the regular brake at that step only: at the car's real speed the ABS acts (controllers/switch.py)."""
+    ctrl = PID({"v_min": 3.0})
+    assert ctrl.evaluate(0.0, 0.0, 0.0, 0.0, 0.0) == 9.03 and ctrl.abs_active is False
+    ctrl.commit()
+    ctrl.evaluate(0.2, 0.2, W1, W2, 19.0)
+    assert ctrl.abs_active is True
 
 
 def test_diagnostics_of_pid():

@@ -229,8 +229,11 @@ def test_nan_input_named(cls, index, name):
 
 
 def test_low_speed_switch_shared():
-    """Below v_min the SMC outputs full torque too (the same switch as the PID), latched on commit."""
+    """Below v_min the SMC outputs full torque too (the same switch as the PID), latched on commit
+    once the ABS has been on."""
     ctrl = SMC({"v_min": 2.0})
+    ctrl.evaluate(0.2, 0.2, 120.0, 150.0, 15.0)
+    ctrl.commit()                                  # the ABS has been on
     assert ctrl.evaluate(0.2, 0.2, 15.0, 19.0, 1.9) == 9.03 and ctrl.abs_active is False
     ctrl.commit()
     assert ctrl.evaluate(0.2, 0.2, 120.0, 150.0, 15.0) == 9.03 and ctrl.abs_active is False
