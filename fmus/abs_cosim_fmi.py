@@ -36,10 +36,11 @@ Call sequences of other hosts (every one legal in FMI 2.0; docs/HOSTS.md):
   cannot build a core leaves the previous outputs and is reported when the mode is left.
 * **A zero-length step** (OMSimulator's last step can be 0 s) is a no-op: fmi2OK, state and outputs
   unchanged. NaN, infinite and negative steps stay refused (fmi2Discard, logged).
-* **A short step** (OMSimulator's last step can be a few 1e-13 s) is integrated by the plant like any
-  step. A sampled controller (a ``SAMPLE_TIME``) cannot take part of a sample: it holds its output and
-  state over a step shorter than the sample time and then refuses any further non-zero step (its
-  sample grid is lost; a master stepping at Ts / 2 is told so instead of getting a wrong loop).
+* **A short last step** (OMSimulator's last step can be a few 1e-13 s) is integrated by the plant like
+  any step. A sampled controller (a ``SAMPLE_TIME``) cannot take part of a sample: over a step shorter
+  than the sample time that *ends at the stop time* given in fmi2SetupExperiment it holds its output
+  and state, and refuses any further non-zero step. Any other step that is not the sample time is
+  refused as before (a master stepping at Ts / 2 is told so at its first step, not given a wrong loop).
 * **Input start values** are the scenario's initial operating point (:data:`INPUT_STARTS`): a host that
   steps without an initial exchange (cofmupy) gives the controllers the car's 70 km/h, not 0 m/s.
 * **Start values** are written with ``repr`` (shortest exact form), not pythonfmu's 16 digits, so a host
@@ -181,6 +182,7 @@ class CoreSlave(Fmi2Slave):
         self.guid = uuid.uuid5(_NS, f"{name}/{__version__}/{table}")
         self._dirty = False
         self._initializing = False     # in Initialization Mode
+        self._stop_time: float | None = None
         self._stale = False            # a parameter was set there since the core was built
         for var in self.VARIABLES:
             self._declare(var)
@@ -336,6 +338,10 @@ class CoreSlave(Fmi2Slave):
         self._dirty = True
         self._refresh()
 
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        # the stop time tells a sampled controller which short step is the last one (SampledSlave)
+        self._stop_time = None if stop_time is None else float(stop_time)
+
     def enter_initialization_mode(self):
         # outputs read in initialization mode (e.g. by a container FMU that passes its connections
         # then) must already reflect the parameters; a bad one is reported when leaving the mode
@@ -424,8 +430,10 @@ class SampledSlave(CoreSlave):
                 raise ValueError(f"communication step {step_size:.9g} s after a short step of "
                                  f"{self._short:.9g} s: the controller holds its output over a step shorter "
                                  f"than {self.SAMPLE_TIME} = {ts:.9g} s only as the last step")
-            if 0.0 < step_size < ts * (1.0 - 1e-9) and math.isfinite(step_size):
-                # a short (last) step: a sampled controller holds its output and its state
+            stop = self._stop_time
+            if (0.0 < step_size < ts * (1.0 - 1e-9) and stop is not None
+                    and abs(current_time + step_size - stop) <= 1e-9 * ts):
+                # a short last step (it ends at the stop time): the controller holds output and state
                 self._short = step_size
                 return
             if abs(step_size - ts) > 1e-9 * ts:

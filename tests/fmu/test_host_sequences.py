@@ -34,7 +34,7 @@ CONTROLLERS = ["PidController", "GrayPidController", "SmcController", "GraySmcCo
 class Raw:
     """One FMU instance called directly through fmpy's FMI 2.0 wrapper (no cosim code in between)."""
 
-    def __init__(self, path, name="x"):
+    def __init__(self, path, name="x", stop_time=None):
         self.dir = extract(str(path))
         self.md = read_model_description(str(path))
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
@@ -42,7 +42,7 @@ class Raw:
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
         self.fmu.instantiate()
-        self.fmu.setupExperiment(startTime=0.0)
+        self.fmu.setupExperiment(startTime=0.0, stopTime=stop_time)
         self.fatal = False
 
     def step_status(self, t, h):
@@ -92,8 +92,8 @@ class Raw:
 def raw(fmus):
     made = []
 
-    def make(model, name="x"):
-        r = Raw(fmus[model], name)
+    def make(model, name="x", stop_time=None):
+        r = Raw(fmus[model], name, stop_time)
         made.append(r)
         return r
     yield make
@@ -150,8 +150,8 @@ def test_bad_parameter_in_initialization_mode_is_still_refused_when_leaving_it(r
 
 
 # -- zero, short, bad steps -------------------------------------------------------------------------
-def _initialized(raw, model, name):
-    r = raw(model, name)
+def _initialized(raw, model, name, stop_time=None):
+    r = raw(model, name, stop_time)
     r.fmu.enterInitializationMode()
     r.fmu.exitInitializationMode()
     return r
@@ -196,13 +196,26 @@ def test_plant_integrates_a_short_last_step(raw):
 
 @pytest.mark.parametrize("model", CONTROLLERS)
 def test_sampled_controller_holds_over_a_short_last_step_then_refuses_more(raw, model):
-    ctrl = _initialized(raw, model, "a")
+    """Stop time 1 ms + 1.5e-13 s (set in fmi2SetupExperiment): the last step of 1.5e-13 s is held."""
+    ctrl = _initialized(raw, model, "a", stop_time=STEP + 1.5e-13)
     ctrl.fmu.doStep(0.0, STEP)
     before = ctrl.outputs()
     assert ctrl.step_status(STEP, 1.5e-13) == 0
     assert ctrl.outputs() == before
     assert ctrl.step_status(STEP + 1.5e-13, 0.0) == 0          # a zero step after it is still fine
     assert ctrl.step_status(STEP + 1.5e-13, STEP) == 2          # fmi2Discard
+
+
+@pytest.mark.parametrize("model", CONTROLLERS)
+def test_short_step_not_ending_at_the_stop_time_is_refused(raw, model):
+    """Half a sample in the middle of a run (or with no stop time given) is refused, state unchanged."""
+    for stop in (None, 1.0):
+        ctrl = _initialized(raw, model, f"s{stop}", stop_time=stop)
+        ctrl.fmu.doStep(0.0, STEP)
+        before = ctrl.outputs()
+        assert ctrl.step_status(STEP, STEP / 2) == 2                  # fmi2Discard
+        assert ctrl.outputs() == before
+        assert ctrl.step_status(STEP, STEP) == 0
 
 
 # -- start values and a master without initial exchange ---------------------------------------------

@@ -103,7 +103,12 @@ def test_model_description_exposes_signals_and_parameters(exported, systems, tmp
     parameters = {v.name: v for v in md.modelVariables if v.causality == "parameter"}
     assert set(parameters) == set(expected)
     assert float(parameters["plant.v0"].start) == expected["plant.v0"]
-    assert parameters["reference.mode"].start == "constant" and parameters["controller.n"].start == "5"
+    assert parameters["controller.n"].start == "5"
+    # a String value equal to the FMU's start is not in the SSV (cosim/ssp.py: OMSimulator cannot import
+    # ssv:String), so it is no container parameter; one that differs passes as a String parameter
+    assert "reference.mode" not in parameters and "plant.friction_model" not in parameters
+    velocity = read_model_description(str(exported["pid-velocity"]))
+    assert {v.name: v.start for v in velocity.modelVariables}["reference.mode"] == "velocity"
     # fmpy's own archive holds a stray "Container.zip" (it zips the folder into itself): not ours
     names = zipfile.ZipFile(exported["gsmc-constant"]).namelist()
     assert "resources/container.json" in names and not [n for n in names if n.endswith("Container.zip")]
