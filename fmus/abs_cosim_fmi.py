@@ -36,11 +36,13 @@ Call sequences of other hosts (every one legal in FMI 2.0; docs/HOSTS.md):
   cannot build a core leaves the previous outputs and is reported when the mode is left.
 * **A zero-length step** (OMSimulator's last step can be 0 s) is a no-op: fmi2OK, state and outputs
   unchanged. NaN, infinite and negative steps stay refused (fmi2Discard, logged).
-* **A short last step** (OMSimulator's last step can be a few 1e-13 s) is integrated by the plant like
-  any step. A sampled controller (a ``SAMPLE_TIME``) cannot take part of a sample: over a step shorter
-  than the sample time that *ends at the stop time* given in fmi2SetupExperiment it holds its output
-  and state, and refuses any further non-zero step. Any other step that is not the sample time is
-  refused as before (a master stepping at Ts / 2 is told so at its first step, not given a wrong loop).
+* **A short last step** (OMSimulator's last step can be a few 1e-13 s; fmusim shortens the last step to
+  end at its stop time) is integrated by the plant like any step. A sampled controller (a
+  ``SAMPLE_TIME``) cannot take part of a sample: over a step shorter than the sample time it holds its
+  output and state (zero-order hold), and it refuses any further non-zero step, because its sample grid
+  is lost. Neither OMSimulator nor fmusim gives a stop time in fmi2SetupExperiment, so "last" cannot be
+  known in advance: a master stepping at Ts / 2 gets one held step and then the refusal, which names
+  the sample time. A step longer than the sample time is refused at once.
 * **Input start values** are the scenario's initial operating point (:data:`INPUT_STARTS`): a host that
   steps without an initial exchange (cofmupy) gives the controllers the car's 70 km/h, not 0 m/s.
 * **Start values** are written with ``repr`` (shortest exact form), not pythonfmu's 16 digits, so a host
@@ -182,7 +184,6 @@ class CoreSlave(Fmi2Slave):
         self.guid = uuid.uuid5(_NS, f"{name}/{__version__}/{table}")
         self._dirty = False
         self._initializing = False     # in Initialization Mode
-        self._stop_time: float | None = None
         self._stale = False            # a parameter was set there since the core was built
         for var in self.VARIABLES:
             self._declare(var)
@@ -338,10 +339,6 @@ class CoreSlave(Fmi2Slave):
         self._dirty = True
         self._refresh()
 
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        # the stop time tells a sampled controller which short step is the last one (SampledSlave)
-        self._stop_time = None if stop_time is None else float(stop_time)
-
     def enter_initialization_mode(self):
         # outputs read in initialization mode (e.g. by a container FMU that passes its connections
         # then) must already reflect the parameters; a bad one is reported when leaving the mode
@@ -427,13 +424,11 @@ class SampledSlave(CoreSlave):
         if self.SAMPLE_TIME:
             ts = getattr(self, self.SAMPLE_TIME)
             if self._short is not None:
-                raise ValueError(f"communication step {step_size:.9g} s after a short step of "
-                                 f"{self._short:.9g} s: the controller holds its output over a step shorter "
-                                 f"than {self.SAMPLE_TIME} = {ts:.9g} s only as the last step")
-            stop = self._stop_time
-            if (0.0 < step_size < ts * (1.0 - 1e-9) and stop is not None
-                    and abs(current_time + step_size - stop) <= 1e-9 * ts):
-                # a short last step (it ends at the stop time): the controller holds output and state
+                raise ValueError(f"communication step {step_size:.9g} s after a step of {self._short:.9g} s: "
+                                 f"a step shorter than the sample time {self.SAMPLE_TIME} = {ts:.9g} s is held "
+                                 f"only as the last one")
+            if step_size < ts * (1.0 - 1e-9):
+                # shorter than a sample (a last step): the controller holds its output and its state
                 self._short = step_size
                 return
             if abs(step_size - ts) > 1e-9 * ts:

@@ -34,7 +34,7 @@ CONTROLLERS = ["PidController", "GrayPidController", "SmcController", "GraySmcCo
 class Raw:
     """One FMU instance called directly through fmpy's FMI 2.0 wrapper (no cosim code in between)."""
 
-    def __init__(self, path, name="x", stop_time=None):
+    def __init__(self, path, name="x"):
         self.dir = extract(str(path))
         self.md = read_model_description(str(path))
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
@@ -42,7 +42,7 @@ class Raw:
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
         self.fmu.instantiate()
-        self.fmu.setupExperiment(startTime=0.0, stopTime=stop_time)
+        self.fmu.setupExperiment(startTime=0.0)          # no stop time, as OMSimulator and fmusim
         self.fatal = False
 
     def step_status(self, t, h):
@@ -92,8 +92,8 @@ class Raw:
 def raw(fmus):
     made = []
 
-    def make(model, name="x", stop_time=None):
-        r = Raw(fmus[model], name, stop_time)
+    def make(model, name="x"):
+        r = Raw(fmus[model], name)
         made.append(r)
         return r
     yield make
@@ -150,8 +150,8 @@ def test_bad_parameter_in_initialization_mode_is_still_refused_when_leaving_it(r
 
 
 # -- zero, short, bad steps -------------------------------------------------------------------------
-def _initialized(raw, model, name, stop_time=None):
-    r = raw(model, name, stop_time)
+def _initialized(raw, model, name):
+    r = raw(model, name)
     r.fmu.enterInitializationMode()
     r.fmu.exitInitializationMode()
     return r
@@ -196,8 +196,8 @@ def test_plant_integrates_a_short_last_step(raw):
 
 @pytest.mark.parametrize("model", CONTROLLERS)
 def test_sampled_controller_holds_over_a_short_last_step_then_refuses_more(raw, model):
-    """Stop time 1 ms + 1.5e-13 s (set in fmi2SetupExperiment): the last step of 1.5e-13 s is held."""
-    ctrl = _initialized(raw, model, "a", stop_time=STEP + 1.5e-13)
+    """OMSimulator's remnant last step of ~1e-13 s (it gives no stop time): held, then nothing more."""
+    ctrl = _initialized(raw, model, "a")
     ctrl.fmu.doStep(0.0, STEP)
     before = ctrl.outputs()
     assert ctrl.step_status(STEP, 1.5e-13) == 0
@@ -207,15 +207,16 @@ def test_sampled_controller_holds_over_a_short_last_step_then_refuses_more(raw, 
 
 
 @pytest.mark.parametrize("model", CONTROLLERS)
-def test_short_step_not_ending_at_the_stop_time_is_refused(raw, model):
-    """Half a sample in the middle of a run (or with no stop time given) is refused, state unchanged."""
-    for stop in (None, 1.0):
-        ctrl = _initialized(raw, model, f"s{stop}", stop_time=stop)
-        ctrl.fmu.doStep(0.0, STEP)
-        before = ctrl.outputs()
-        assert ctrl.step_status(STEP, STEP / 2) == 2                  # fmi2Discard
-        assert ctrl.outputs() == before
-        assert ctrl.step_status(STEP, STEP) == 0
+def test_half_sample_steps_get_one_held_step_then_the_refusal(raw, model):
+    """A master stepping at Ts / 2: the first half step is held (outputs unchanged), the second refused
+    with a message naming the sample time; a step longer than Ts is refused at once."""
+    ctrl = _initialized(raw, model, "a")
+    before = ctrl.outputs()
+    assert ctrl.step_status(0.0, STEP / 2) == 0
+    assert ctrl.outputs() == before
+    assert ctrl.step_status(STEP / 2, STEP / 2) == 2                  # fmi2Discard
+    longer = _initialized(raw, model, "b")
+    assert longer.step_status(0.0, 2 * STEP) == 2
 
 
 # -- start values and a master without initial exchange ---------------------------------------------

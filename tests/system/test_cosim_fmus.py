@@ -94,18 +94,19 @@ def test_algorithms_differ_by_the_jacobi_delay(fmus):
 
 # -- failures mid-run ---------------------------------------------------------------------------
 def test_controller_refusing_the_step_stops_the_run(fmus):
-    """Ts = 2 ms with a 1 ms communication step: the controller FMU refuses its first fmi2DoStep
-    (fmi2Discard). The run stops, names the controller, the time and the FMU's own message, and keeps
-    the t = 0 row (everything computed before the failure)."""
+    """Ts = 2 ms with a 1 ms communication step: the controller FMU holds over its first fmi2DoStep (a
+    step shorter than a sample, as a last step would be) and refuses the second (fmi2Discard). The run
+    stops, names the controller, the time and the FMU's own message, and keeps the rows of t = 0 and
+    1 ms (everything computed before the failure)."""
     system = read_system(systems_folder(registry.DEFAULT_SYSTEM), fmu_dir=fmus["AbsRig"].parent)
     result = simulate(system, "jacobi", {"controller": {"Ts": 2e-3}})
     assert result.failed == "controller"
     assert result.stopped_by == "error"
     assert "fmi2DoStep" in result.error and "fmi2Discard" in result.error
-    assert "t = 0 s" in result.error
+    assert "t = 0.001 s" in result.error
     assert "Ts = 0.002 s" in result.error            # the FMU's log message, carried into the error
     assert any("Ts = 0.002 s" in line for line in result.logs["controller"])
-    assert len(result.data) == 1 and result.data["time"][0] == 0.0
+    assert len(result.data) == 2 and list(result.data["time"]) == [0.0, 0.001]
     assert math.isfinite(result.data["plant.slip"][0])
 
 
