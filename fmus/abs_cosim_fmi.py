@@ -34,8 +34,8 @@ Call sequences of other hosts (every one legal in FMI 2.0; docs/HOSTS.md):
   outputs before leaving) mark the core stale; the next read there rebuilds it from the parameters, so
   outputs read in Initialization Mode always reflect every parameter set so far. A parameter that
   cannot build a core leaves the previous outputs and is reported when the mode is left.
-* **A zero-length step** (OMSimulator's last step can be 0 s) is a no-op: fmi2OK, state and outputs
-  unchanged. NaN, infinite and negative steps stay refused (fmi2Discard, logged).
+* **A zero-length step** (legal in FMI 2.0; a master may close on one at its stop time) is a no-op:
+  fmi2OK, state and outputs unchanged. NaN, infinite and negative steps stay refused (fmi2Discard, logged).
 * **A short last step** (OMSimulator's last step can be a few 1e-13 s; fmusim shortens the last step to
   end at its stop time) is integrated by the plant like any step. A sampled controller (a
   ``SAMPLE_TIME``) cannot take part of a sample: over a step shorter than the sample time it holds its
@@ -43,7 +43,7 @@ Call sequences of other hosts (every one legal in FMI 2.0; docs/HOSTS.md):
   is lost. Neither OMSimulator nor fmusim gives a stop time in fmi2SetupExperiment, so "last" cannot be
   known in advance: a master stepping at Ts / 2 gets one held step and then the refusal, which names
   the sample time. A step longer than the sample time is refused at once.
-* **Input start values** are the scenario's initial operating point (:data:`INPUT_STARTS`): a host that
+* **Input start values** are the plant's initial operating point (:func:`input_starts`): a host that
   steps without an initial exchange (cofmupy) gives the controllers the car's 70 km/h, not 0 m/s.
 * **Start values** are written with ``repr`` (shortest exact form), not pythonfmu's 16 digits, so a host
   that sets every start value from the model description sets the exact default.
@@ -354,7 +354,7 @@ class CoreSlave(Fmi2Slave):
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if step_size == 0.0:
-            # FMI 2.0 allows a zero-length step (OMSimulator's last one can be): nothing changes
+            # FMI 2.0 allows a zero-length step: nothing changes
             return True
         if not (step_size > 0.0 and math.isfinite(step_size)):
             self.log(f"{type(self).__name__} refused the step at t = {current_time:.6g} s: step = "
@@ -466,8 +466,8 @@ class ReferenceSlave(SampledSlave):
         from controllers.reference import OUTPUTS
 
         cls.INPUT_NAMES = ("vehicle_speed",)
-        cls.VARIABLES = (Var("vehicle_speed", "input", input_starts()["vehicle_speed"], "m/s", "car speed"), *port_vars(OUTPUTS, "output"),
-                         *table_vars(cls.CORE.PARAMETERS))
+        cls.VARIABLES = (Var("vehicle_speed", "input", input_starts()["vehicle_speed"], "m/s", "car speed"),
+                         *port_vars(OUTPUTS, "output"), *table_vars(cls.CORE.PARAMETERS))
 
 
 class RigSlave(CoreSlave):

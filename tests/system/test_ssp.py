@@ -151,3 +151,60 @@ def test_pack_skips_what_is_up_to_date(packed, fmus):
     path, built = ssp.pack(registry.DEFAULT_SYSTEM, packed[registry.DEFAULT_SYSTEM].parent,
                            fmu_dir=fmus["AbsRig"].parent)
     assert path == packed[registry.DEFAULT_SYSTEM] and not built
+
+
+# -- what other engines need (cosim/ssp.py docstring, docs/HOSTS.md) ---------------------------------
+@pytest.mark.parametrize("name", NAMES)
+def test_ssd_names_are_identifiers_and_read_back_as_the_registry_name(name):
+    """OMSimulator refuses any model/system/element name that is not [a-zA-Z][a-zA-Z0-9_]*."""
+    import re
+
+    root = ET.parse(ssp.SSP_SOURCES / name / "SystemStructure.ssd").getroot()
+    names = [root.get("name"), root.find("ssd:System", ssp.NS).get("name")]
+    names += [c.get("name") for c in root.iter(f"{{{ssp.NS['ssd']}}}Component")]
+    names += [c.get("name") for c in root.iter(f"{{{ssp.NS['ssd']}}}Connector")]
+    assert all(re.fullmatch(r"[a-zA-Z][a-zA-Z0-9_]*", n) for n in names), names
+    assert names[:2] == [name.replace("-", "_")] * 2
+    assert ssp.read_system(ssp.SSP_SOURCES / name).name == name
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_omsimulator_annotation_is_the_systems_first_and_gives_the_osp_step(name):
+    root = ET.parse(ssp.SSP_SOURCES / name / "SystemStructure.ssd").getroot()
+    first = root.find("ssd:System/ssd:Annotations/ssc:Annotation", ssp.NS)
+    assert first.get("type") == "org.openmodelica"
+    master = first.find("oms:Annotations/oms:SimulationInformation/oms:FixedStepMaster", ssp.NS)
+    assert master.get("description") == "oms-ma" and float(master.get("stepSize")) == scenario.STEP
+    # OMSimulator compares element names with their prefixes literally (pugixml without namespaces)
+    text = (ssp.SSP_SOURCES / name / "SystemStructure.ssd").read_text()
+    assert "<oms:FixedStepMaster " in text and "<ssc:Annotation type=\"org.openmodelica\">" in text
+
+
+def test_an_ssd_whose_engine_steps_differ_is_refused(tmp_path):
+    import shutil
+
+    folder = tmp_path / "s"
+    shutil.copytree(ssp.SSP_SOURCES / registry.DEFAULT_SYSTEM, folder)
+    ssd = folder / "SystemStructure.ssd"
+    ssd.write_text(ssd.read_text().replace('stepSize="0.001"', 'stepSize="0.002"'))
+    with pytest.raises(ssp.SspError, match="OMSimulator step 0.002 s differs from the OSP step 0.001 s"):
+        ssp.read_system(folder)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_every_ssv_is_the_one_parameter_set(name):
+    """ecos applies one named set: all three SSVs of a system carry the same name."""
+    for ssv in (ssp.SSP_SOURCES / name / "resources").glob("*.ssv"):
+        assert ET.parse(ssv).getroot().get("name") == ssp.PARAMETER_SET == "scenario", ssv
+
+
+def test_only_the_velocity_mode_is_left_as_a_string():
+    """OMSimulator imports no ssv:String: the only one left is reference.mode = velocity (it differs from
+    the FMU's start value "constant"); docs/HOSTS.md says what OMSimulator does with it."""
+    strings = {}
+    for name in NAMES:
+        for ssv in (ssp.SSP_SOURCES / name / "resources").glob("*.ssv"):
+            for p in ET.parse(ssv).getroot().iter(f"{{{ssp.NS['ssv']}}}Parameter"):
+                if p.find("ssv:String", ssp.NS) is not None:
+                    strings.setdefault(name, []).append((ssv.stem, p.get("name"), p.find("ssv:String", ssp.NS).get("value")))
+    assert strings == {name: [("reference", "mode", "velocity")] for name in NAMES if name.endswith("-velocity")}
