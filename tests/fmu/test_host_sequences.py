@@ -17,6 +17,7 @@ import ctypes
 import math
 import shutil
 
+import numpy as np
 import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
@@ -250,3 +251,44 @@ def test_a_first_step_at_zero_speed_does_not_latch_the_abs_off(raw, model):
     ctrl.fmu.doStep(2 * STEP, STEP)
     ctrl.set(vehicle_speed=V0)              # ... for good
     assert ctrl.get("abs_active") == [False]
+
+
+#: the scenario's wiring (cosim.scenario.CONNECTIONS), repeated as a plain master would configure it
+WIRING = [("plant", "slip_measured", "controller", "slip"), ("plant", "omega1_measured", "controller", "omega1"),
+          ("plant", "omega2_measured", "controller", "omega2"),
+          ("plant", "vehicle_speed", "controller", "vehicle_speed"),
+          ("plant", "vehicle_speed", "reference", "vehicle_speed"), ("reference", "slip_ref", "controller", "slip_ref"),
+          ("controller", "brake_torque", "plant", "brake_torque")]
+
+
+@pytest.mark.parametrize("model", ["PidController", "GraySmcController"])
+def test_a_master_without_initial_exchange_still_gets_abs(raw, model):
+    """cofmupy's way: every input set to 0, no exchange before the first step, then Jacobi. The first
+    step brakes fully (0 m/s is below v_min), from the second the ABS acts and holds the slip near the
+    reference 0.2 (measured max 0.20 GSMC, 0.23 PID after 0.3 s above v_min); with the switch latching
+    at the first step, as before, the ABS never came on and the wheel locked (slip 0.997)."""
+    from cosim import scenario
+
+    assert [(c.source, c.output, c.target, c.input) for c in scenario.CONNECTIONS] == WIRING
+    fmus = {"plant": _initialized(raw, "AbsRig", "plant"), "reference": _initialized(raw, "SlipReference", "ref"),
+            "controller": _initialized(raw, model, "controller")}
+    for _, _, target, name in WIRING:
+        fmus[target].set(**{name: 0.0})
+    speed, slip, active = [], [], []
+    for k in range(4000):
+        speed.append(fmus["plant"].get("vehicle_speed")[0])
+        slip.append(fmus["plant"].get("slip")[0])
+        active.append(fmus["controller"].get("abs_active")[0])
+        if fmus["plant"].get("stopped")[0]:
+            break
+        values = [fmus[s].get(o)[0] for s, o, _, _ in WIRING]
+        for f in fmus.values():
+            f.fmu.doStep(k * STEP, STEP)
+        for (_, _, target, name), value in zip(WIRING, values):
+            fmus[target].set(**{name: value})
+    speed, slip, active = np.array(speed), np.array(slip), np.array(active, bool)
+    assert speed[-1] <= 0.01                                 # stopped
+    assert not active[0] and active[1]
+    fast = speed >= 3.0                                      # above v_min
+    assert active[fast].mean() > 0.99
+    assert slip[300:][fast[300:]].max() < 0.3
