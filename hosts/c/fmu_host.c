@@ -1,37 +1,41 @@
 /*
- * fmu_host: a minimal FMI 2.0 co-simulation host in C for the AbsRig FMU (abs-cosim).
+ * fmu_host: a minimal FMI 2.0 co-simulation host in C for the abs-cosim FMUs (no Python in it).
  *
  * Loads the shared library of an unzipped FMU with dlopen, instantiates it, sets parameters,
- * initializes it and steps it at a fixed communication step with a brake-torque step profile
- * (torque_before until t_switch, then torque_after), until the FMU's Boolean output "stopped" is
- * true or the stop time is reached. Every FMI status is checked. Prints one CSV row per
- * communication point on stdout:
+ * initializes it and steps it at a fixed communication step, in one of two modes:
  *
- *     time,omega1,omega2,vehicle_speed,slip,distance
+ *  - profile (the default; the AbsRig plant): a brake-torque step profile (torque_before until
+ *    t_switch, then torque_after), until the FMU's Boolean output "stopped" is true or the stop time
+ *    is reached. Prints  time,omega1,omega2,vehicle_speed,slip,distance
+ *  - --inputs FILE.csv --outputs NAME,NAME,... (any of the six FMUs): the CSV's header is
+ *    time,<input>,...; row k holds the inputs set at t_k and held over [t_k, t_k + h). Runs for
+ *    min(stop / h, rows - 1) steps. Prints  time,<output>,...  (Real with %.17g, Integer and Boolean
+ *    as integers).
  *
- * Sampling convention (that of cosim.master): the row at t_k holds the outputs at t_k; the torque
- * of the profile at t_k is then set and held over [t_k, t_k + h). t_k = k * h (integer counter).
+ * Sampling convention (that of cosim.master): the row at t_k holds the outputs at t_k; the inputs of
+ * t_k are then set and held over [t_k, t_k + h). t_k = k * h (integer counter).
  *
  * Usage:
  *     fmu_host UNZIPPED_FMU_DIR [--set NAME=VALUE]... [--step H] [--stop T]
  *                               [--switch T] [--torque-before TB0] [--torque-after TB1]
+ *                               [--inputs FILE.csv --outputs NAMES] [--instance NAME]
+ *                               [--resource-uri URI] [--probe-after-fatal]
  *
- * Defaults: step 1e-3 s, stop 3 s, switch 0.1 s, torque 0 then 5 N.m.
+ * Defaults: step 1e-3 s, stop 3 s, switch 0.1 s, torque 0 then 5 N.m, instance "plant" (profile) or
+ * "fmu" (inputs), resource URI file://<dir>/resources. --probe-after-fatal: when a call returns
+ * fmi2Fatal, call fmi2GetReal, fmi2DoStep and fmi2FreeInstance once more and print their statuses on
+ * stderr (what an FMU must survive from a careless host).
  * Parameters may be Real, Integer, Boolean (true/false/1/0) or String: the type is read from the
  * FMU's modelDescription.xml (a deliberately small attribute scanner, enough for pythonfmu's files).
  *
  * Exit codes: 0 ok, 1 usage, 2 the FMU could not be loaded, 3 an FMI call failed.
  *
- * The AbsRig FMU is a pythonfmu FMU: its binary is not linked to libpython. Run this host with
- * LD_PRELOAD=<libpython3.x.so.1.0> of the interpreter the FMU was built for, PYTHONHOME set to that
- * interpreter's prefix and numpy importable (PYTHONPATH=<venv>/lib/python3.x/site-packages); see
- * hosts/README.md.
+ * The abs-cosim FMUs' Linux binary is a loader that finds a Python with numpy by itself when the
+ * process has none (see hosts/README.md): this host needs no environment variable and no libpython.
  *
- * The host leaves with _exit() once its output is flushed: pythonfmu 0.7.0's library destructor
- * (onLibraryUnload -> finalizePythonInterpreter) assigns to its static std::shared_ptr<PyState> after
- * the C++ runtime has already destroyed it at exit (a use after free, found with valgrind), which
- * aborts the process with "free(): corrupted unsorted chunks". Skipping the exit handlers avoids it;
- * nothing of the host is lost (stdout and stderr are flushed first).
+ * The host leaves with _exit() once its output is flushed: with pythonfmu FMUs that are not built by
+ * abs-cosim, pythonfmu 0.7.0's library destructor can abort the process at exit ("free(): corrupted
+ * unsorted chunks"; hosts/README.md). Nothing of the host is lost (stdout and stderr are flushed).
  */
 #include <dlfcn.h>
 #include <limits.h>
@@ -45,6 +49,7 @@
 #include "fmi2FunctionTypes.h"
 
 #define MAX_PARAMS 64
+#define MAX_IO 64
 
 static const char *STATUS_NAMES[] = {"fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error", "fmi2Fatal",
                                      "fmi2Pending"};
@@ -63,6 +68,7 @@ typedef struct {
     fmi2ExitInitializationModeTYPE *ExitInitializationMode;
     fmi2TerminateTYPE *Terminate;
     fmi2GetRealTYPE *GetReal;
+    fmi2GetIntegerTYPE *GetInteger;
     fmi2GetBooleanTYPE *GetBoolean;
     fmi2SetRealTYPE *SetReal;
     fmi2SetIntegerTYPE *SetInteger;
@@ -168,9 +174,21 @@ static void leave(int code) {
     _exit(code);   /* see the header: no exit handlers, no pythonfmu library destructor */
 }
 
+static int probe_after_fatal = 0;
+
 static void fail(const char *call, fmi2Status status, double time) {
     fprintf(stderr, "fmu_host: %s returned %s at t = %.9g s\n", call, status_name(status), time);
-    if (instance && status != fmi2Fatal) fmu.FreeInstance(instance);
+    if (instance && status == fmi2Fatal && probe_after_fatal) {
+        fmi2ValueReference vr = 0;
+        fmi2Real x = 0;
+        fprintf(stderr, "fmu_host: after fmi2Fatal: fmi2GetReal -> %s\n", status_name(fmu.GetReal(instance, &vr, 1, &x)));
+        fprintf(stderr, "fmu_host: after fmi2Fatal: fmi2DoStep -> %s\n",
+                status_name(fmu.DoStep(instance, time, 1e-3, fmi2True)));
+        fmu.FreeInstance(instance);
+        fprintf(stderr, "fmu_host: after fmi2Fatal: fmi2FreeInstance returned\n");
+    } else if (instance && status != fmi2Fatal) {
+        fmu.FreeInstance(instance);
+    }
     leave(3);
 }
 
@@ -185,7 +203,9 @@ static void fail(const char *call, fmi2Status status, double time) {
 static void usage(void) {
     fprintf(stderr,
             "usage: fmu_host UNZIPPED_FMU_DIR [--set NAME=VALUE]... [--step H] [--stop T]\n"
-            "                [--switch T] [--torque-before TB0] [--torque-after TB1]\n");
+            "                [--switch T] [--torque-before TB0] [--torque-after TB1]\n"
+            "                [--inputs FILE.csv --outputs NAME,...] [--instance NAME]\n"
+            "                [--resource-uri URI] [--probe-after-fatal]\n");
     exit(1);
 }
 
@@ -199,14 +219,68 @@ static double number(const char *text, const char *what) {
     return x;
 }
 
+/* The input table: header time,<name>,...; rows of numbers. Returns the number of rows (>= 1). */
+static long read_table(const char *path, char names[][128], int *n_names, double **values) {
+    char *text = read_file(path);
+    if (!text) {
+        fprintf(stderr, "fmu_host: cannot read %s\n", path);
+        exit(1);
+    }
+    char *save = NULL, *line = strtok_r(text, "\r\n", &save);
+    if (!line || strncmp(line, "time", 4) != 0 || (line[4] != ',' && line[4] != '\0')) {
+        fprintf(stderr, "fmu_host: %s: the first line must be time,<input>,...\n", path);
+        exit(1);
+    }
+    *n_names = 0;
+    for (char *p = line[4] ? line + 5 : NULL; p;) {
+        char *comma = strchr(p, ',');
+        if (comma) *comma = '\0';
+        if (*n_names == MAX_IO) {
+            fprintf(stderr, "fmu_host: %s: more than %d inputs\n", path, MAX_IO);
+            exit(1);
+        }
+        snprintf(names[(*n_names)++], 128, "%s", p);
+        p = comma ? comma + 1 : NULL;
+    }
+    long rows = 0, cap = 1024;
+    int width = *n_names + 1;
+    double *v = malloc(sizeof(double) * (size_t)(cap * width));
+    while ((line = strtok_r(NULL, "\r\n", &save)) != NULL) {
+        if (rows == cap) v = realloc(v, sizeof(double) * (size_t)((cap *= 2) * width));
+        char *p = line;
+        for (int j = 0; j < width; j++) {
+            char *end;
+            v[rows * width + j] = strtod(p, &end);
+            if (end == p || (j < width - 1 && *end != ',') || (j == width - 1 && *end != '\0')) {
+                fprintf(stderr, "fmu_host: %s line %ld: expected %d numbers\n", path, rows + 2, width);
+                exit(1);
+            }
+            p = end + 1;
+        }
+        rows++;
+    }
+    if (rows == 0) {
+        fprintf(stderr, "fmu_host: %s has no rows\n", path);
+        exit(1);
+    }
+    free(text);
+    *values = v;
+    return rows;
+}
+
 int main(int argc, char **argv) {
     if (argc < 2) usage();
     const char *dir = argv[1];
     double step = 1e-3, stop = 3.0, t_switch = 0.1, tb0 = 0.0, tb1 = 5.0;
     const char *params[MAX_PARAMS];
+    const char *inputs_csv = NULL, *outputs_list = NULL, *instance_name = NULL, *resource_uri = NULL;
     int n_params = 0;
     for (int i = 2; i < argc; i++) {
         const char *a = argv[i];
+        if (strcmp(a, "--probe-after-fatal") == 0) {
+            probe_after_fatal = 1;
+            continue;
+        }
         if (i + 1 >= argc) usage();
         const char *value = argv[++i];
         if (strcmp(a, "--set") == 0) {
@@ -217,12 +291,22 @@ int main(int argc, char **argv) {
         else if (strcmp(a, "--switch") == 0) t_switch = number(value, "switch");
         else if (strcmp(a, "--torque-before") == 0) tb0 = number(value, "torque-before");
         else if (strcmp(a, "--torque-after") == 0) tb1 = number(value, "torque-after");
+        else if (strcmp(a, "--inputs") == 0) inputs_csv = value;
+        else if (strcmp(a, "--outputs") == 0) outputs_list = value;
+        else if (strcmp(a, "--instance") == 0) instance_name = value;
+        else if (strcmp(a, "--resource-uri") == 0) resource_uri = value;
         else usage();
     }
     if (!(step > 0) || !(stop > 0)) {
         fprintf(stderr, "fmu_host: step and stop must be > 0\n");
         return 1;
     }
+    if (!inputs_csv != !outputs_list) {
+        fprintf(stderr, "fmu_host: --inputs and --outputs go together\n");
+        return 1;
+    }
+    int table_mode = inputs_csv != NULL;
+    if (!instance_name) instance_name = table_mode ? "fmu" : "plant";
 
     /* the model description: GUID, model identifier, value references */
     char root[PATH_MAX], path[PATH_MAX + 256];
@@ -244,27 +328,54 @@ int main(int argc, char **argv) {
         fprintf(stderr, "fmu_host: %s: no guid or no CoSimulation modelIdentifier\n", path);
         return 2;
     }
-    const char *out_names[] = {"omega1", "omega2", "vehicle_speed", "slip", "distance"};
-    enum { N_OUT = 5 };
-    fmi2ValueReference out_vr[N_OUT], torque_vr, stopped_vr;
-    Variable v;
-    for (int i = 0; i < N_OUT; i++) {
-        if (!find_variable(xml, out_names[i], &v) || strcmp(v.type, "Real") != 0) {
-            fprintf(stderr, "fmu_host: the FMU has no Real variable %s\n", out_names[i]);
+    /* profile mode: the plant's outputs and its torque input; table mode: the CSV's inputs and the
+     * listed outputs */
+    const char *plant_out[] = {"omega1", "omega2", "vehicle_speed", "slip", "distance"};
+    char in_names[MAX_IO][128], out_names[MAX_IO][128];
+    int n_in = 0, n_out = 0;
+    double *table = NULL;
+    long rows = 0;
+    if (table_mode) {
+        rows = read_table(inputs_csv, in_names, &n_in, &table);
+        char list[4096];
+        snprintf(list, sizeof list, "%s", outputs_list);
+        for (char *save = NULL, *p = strtok_r(list, ",", &save); p; p = strtok_r(NULL, ",", &save)) {
+            if (n_out == MAX_IO) usage();
+            snprintf(out_names[n_out++], 128, "%s", p);
+        }
+    } else {
+        for (int i = 0; i < 5; i++) snprintf(out_names[n_out++], 128, "%s", plant_out[i]);
+        snprintf(in_names[n_in++], 128, "%s", "brake_torque");
+    }
+    Variable out_vars[MAX_IO], in_vars[MAX_IO], v;
+    fmi2ValueReference in_vr[MAX_IO], out_real_vr[MAX_IO], out_int_vr[MAX_IO], out_bool_vr[MAX_IO], stopped_vr = 0;
+    int n_real = 0, n_int = 0, n_bool = 0;
+    for (int i = 0; i < n_out; i++) {
+        if (!find_variable(xml, out_names[i], &out_vars[i]) || strcmp(out_vars[i].type, "String") == 0 ||
+            (!table_mode && strcmp(out_vars[i].type, "Real") != 0)) {
+            fprintf(stderr, "fmu_host: the FMU has no %s variable %s\n", table_mode ? "Real, Integer or Boolean" : "Real",
+                    out_names[i]);
             return 2;
         }
-        out_vr[i] = v.vr;
+        const char *t = out_vars[i].type;
+        if (strcmp(t, "Real") == 0) out_real_vr[n_real++] = out_vars[i].vr;
+        else if (strcmp(t, "Boolean") == 0) out_bool_vr[n_bool++] = out_vars[i].vr;
+        else out_int_vr[n_int++] = out_vars[i].vr;
     }
-    if (!find_variable(xml, "brake_torque", &v) || strcmp(v.type, "Real") != 0) {
-        fprintf(stderr, "fmu_host: the FMU has no Real input brake_torque\n");
-        return 2;
+    for (int i = 0; i < n_in; i++) {
+        if (!find_variable(xml, in_names[i], &in_vars[i]) || strcmp(in_vars[i].type, "Real") != 0) {
+            fprintf(stderr, "fmu_host: the FMU has no Real input %s\n", in_names[i]);
+            return 2;
+        }
+        in_vr[i] = in_vars[i].vr;
     }
-    torque_vr = v.vr;
-    if (!find_variable(xml, "stopped", &v) || strcmp(v.type, "Boolean") != 0) {
-        fprintf(stderr, "fmu_host: the FMU has no Boolean output stopped\n");
-        return 2;
+    if (!table_mode) {
+        if (!find_variable(xml, "stopped", &v) || strcmp(v.type, "Boolean") != 0) {
+            fprintf(stderr, "fmu_host: the FMU has no Boolean output stopped\n");
+            return 2;
+        }
+        stopped_vr = v.vr;
     }
-    stopped_vr = v.vr;
     Variable pvars[MAX_PARAMS];
     for (int i = 0; i < n_params; i++) {
         char name[128];
@@ -290,6 +401,7 @@ int main(int argc, char **argv) {
         !(fmu.ExitInitializationMode = symbol(fmu.lib, "fmi2ExitInitializationMode")) ||
         !(fmu.Terminate = symbol(fmu.lib, "fmi2Terminate")) ||
         !(fmu.GetReal = symbol(fmu.lib, "fmi2GetReal")) ||
+        !(fmu.GetInteger = symbol(fmu.lib, "fmi2GetInteger")) ||
         !(fmu.GetBoolean = symbol(fmu.lib, "fmi2GetBoolean")) ||
         !(fmu.SetReal = symbol(fmu.lib, "fmi2SetReal")) ||
         !(fmu.SetInteger = symbol(fmu.lib, "fmi2SetInteger")) ||
@@ -302,7 +414,8 @@ int main(int argc, char **argv) {
     char resources[PATH_MAX + 32];
     snprintf(resources, sizeof resources, "file://%s/resources", root);
     fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
-    instance = fmu.Instantiate("plant", fmi2CoSimulation, guid, resources, &callbacks, fmi2False, fmi2True);
+    instance = fmu.Instantiate(instance_name, fmi2CoSimulation, guid, resource_uri ? resource_uri : resources,
+                               &callbacks, fmi2False, fmi2True);
     if (!instance) {
         fprintf(stderr, "fmu_host: fmi2Instantiate returned NULL\n");
         leave(3);
@@ -328,30 +441,46 @@ int main(int argc, char **argv) {
     CHECK(EnterInitializationMode, (instance), 0.0);
     CHECK(ExitInitializationMode, (instance), 0.0);
 
-    /* the loop: outputs at t_k, torque held over [t_k, t_k + h) */
-    printf("time,omega1,omega2,vehicle_speed,slip,distance\n");
+    /* the loop: outputs at t_k, inputs of t_k held over [t_k, t_k + h) */
+    printf("time");
+    for (int i = 0; i < n_out; i++) printf(",%s", out_names[i]);
+    printf("\n");
     long n_steps = lround(stop / step);
-    fmi2Real y[N_OUT];
-    fmi2Boolean stopped = fmi2False;
+    if (table_mode && n_steps > rows - 1) n_steps = rows - 1;
+    fmi2Real y[MAX_IO], u[MAX_IO];
+    fmi2Integer yi[MAX_IO];
+    fmi2Boolean yb[MAX_IO], stopped = fmi2False;
     long k = 0;
     for (;; k++) {
         double t = k * step;
-        CHECK(GetReal, (instance, out_vr, N_OUT, y), t);
-        CHECK(GetBoolean, (instance, &stopped_vr, 1, &stopped), t);
+        if (n_real) CHECK(GetReal, (instance, out_real_vr, (size_t)n_real, y), t);
+        if (n_int) CHECK(GetInteger, (instance, out_int_vr, (size_t)n_int, yi), t);
+        if (n_bool) CHECK(GetBoolean, (instance, out_bool_vr, (size_t)n_bool, yb), t);
+        if (!table_mode) CHECK(GetBoolean, (instance, &stopped_vr, 1, &stopped), t);
         printf("%.17g", t);
-        for (int i = 0; i < N_OUT; i++) printf(",%.17g", y[i]);
+        for (int i = 0, r = 0, n = 0, b = 0; i < n_out; i++) {
+            const char *type = out_vars[i].type;
+            if (strcmp(type, "Real") == 0) printf(",%.17g", y[r++]);
+            else if (strcmp(type, "Boolean") == 0) printf(",%d", yb[b++] ? 1 : 0);
+            else printf(",%d", (int)yi[n++]);
+        }
         printf("\n");
         if (stopped || k >= n_steps) break;
-        fmi2Real torque = t < t_switch ? tb0 : tb1;
-        CHECK(SetReal, (instance, &torque_vr, 1, &torque), t);
+        if (table_mode)
+            for (int i = 0; i < n_in; i++) u[i] = table[k * (n_in + 1) + 1 + i];
+        else
+            u[0] = t < t_switch ? tb0 : tb1;
+        CHECK(SetReal, (instance, in_vr, (size_t)n_in, u), t);
         CHECK(DoStep, (instance, t, step, fmi2True), t);
     }
     fflush(stdout);
     fprintf(stderr, "fmu_host: %ld steps, %s at t = %.9g s; worst status logged: %s\n", k,
-            stopped ? "car at rest" : "stop time", k * step, status_name(worst_logged));
+            stopped ? "car at rest" : (table_mode ? "end of the inputs or stop time" : "stop time"), k * step,
+            status_name(worst_logged));
     CHECK(Terminate, (instance), k * step);
     fmu.FreeInstance(instance);
     instance = NULL;
     free(xml);
+    free(table);
     leave(0);
 }
