@@ -18,7 +18,8 @@
  *    `import numpy` works; candidates without a shared libpython or without numpy are skipped. The
  *    chosen libpython is loaded with RTLD_GLOBAL and initialised with the candidate's interpreter as
  *    program name (so a venv's pyvenv.cfg and site-packages are honoured, as when that interpreter
- *    runs), without Python's signal handlers; the GIL is then released, which is the state
+ *    runs), without Python's signal handlers, in UTF-8 mode when the locale is C/POSIX (as the python
+ *    executable does); the GIL is then released, which is the state
  *    pythonfmu expects of a Python it did not start (it takes the GIL with PyGILState_Ensure on
  *    every call). The interpreter is never finalised.
  *
@@ -476,6 +477,19 @@ static const char CHECK_NUMPY[] =
     "except BaseException as e:\n"
     "    result += 'numpy_error=' + (type(e).__name__ + ': ' + str(e)).replace(chr(10), ' ')\n";
 
+/* UTF-8 mode, as the python executable chooses it (PEP 540): when the environment's locale is C or
+ * POSIX (or unset) and PYTHONUTF8 does not decide. An embedded interpreter would otherwise use ASCII
+ * for file names, and an FMU unpacked under a non-ASCII folder could not import its script. */
+static int want_utf8_mode(void) {
+    if (getenv("PYTHONUTF8")) return 0;
+    const char *names[] = {"LC_ALL", "LC_CTYPE", "LANG"};
+    for (int i = 0; i < 3; i++) {
+        const char *v = getenv(names[i]);
+        if (v && *v) return strcmp(v, "C") == 0 || strcmp(v, "POSIX") == 0;
+    }
+    return 1;
+}
+
 /* Initialise the Python of `lib` (program name = `program`, or the library's default when NULL),
  * check numpy, release the GIL. 0 and the reason in why on failure. */
 static int start_python(void *lib, const char *program, const char *label, Text *why) {
@@ -497,6 +511,7 @@ static int start_python(void *lib, const char *program, const char *label, Text 
                 return 0;
             }
             int bad = (program && set_str(config, "program_name", program) < 0) ||
+                      (want_utf8_mode() && set_int(config, "utf8_mode", 1) < 0) ||
                       set_int(config, "install_signal_handlers", 0) < 0 || init(config) < 0;
             if (bad) {
                 const char *err = NULL;
@@ -514,6 +529,8 @@ static int start_python(void *lib, const char *program, const char *label, Text 
                 text_add(why, "%s: Py_InitializeEx missing", label);
                 return 0;
             }
+            int *utf8_mode = dlsym(lib, "Py_UTF8Mode");
+            if (utf8_mode && want_utf8_mode()) *utf8_mode = 1;
             if (program && decode && set_program_name) {
                 wchar_t *w = decode(program, NULL); /* kept: Python keeps the pointer */
                 if (w) set_program_name(w);
@@ -591,6 +608,31 @@ static int try_interpreter(const char *exe, const char *origin, Text *tried, Tex
     return 1;
 }
 
+/* The interpreter next to a libpython (<prefix>/lib[/<multiarch>]/libpython3.X.so... ->
+ * <prefix>/bin/python3.X), used as program name so that Python finds its own prefix. */
+static int interpreter_of(void *lib, char *out, size_t size) {
+    Dl_info info;
+    void *symbol = dlsym(lib, "Py_IsInitialized");
+    char real_path[PATH_MAX];
+    if (!symbol || !dladdr(symbol, &info) || !info.dli_fname || !realpath(info.dli_fname, real_path)) return 0;
+    char *base = strrchr(real_path, '/'), *so;
+    if (!base || strncmp(base + 1, "libpython", 9) != 0 || !(so = strstr(base, ".so"))) return 0;
+    char version[32];
+    snprintf(version, sizeof version, "%.*s", (int)(so - (base + 10)), base + 10); /* "3.11" */
+    *base = '\0';
+    for (int up = 1; up <= 2; up++) {
+        char dir[PATH_MAX];
+        snprintf(dir, sizeof dir, "%s", real_path);
+        for (int i = 0; i < up; i++) {
+            char *slash = strrchr(dir, '/');
+            if (slash) *slash = '\0';
+        }
+        snprintf(out, size, "%.3000s/bin/python%s", dir, version);
+        if (access(out, X_OK) == 0) return 1;
+    }
+    return 0;
+}
+
 static int try_libpython(const char *path, const char *origin, Text *tried) {
     void *lib = dlopen(path, RTLD_NOW | RTLD_GLOBAL);
     if (!lib) {
@@ -598,7 +640,8 @@ static int try_libpython(const char *path, const char *origin, Text *tried) {
         return 0;
     }
     Text why = {0};
-    if (!start_python(lib, NULL, path, &why)) {
+    char program[PATH_MAX];
+    if (!start_python(lib, interpreter_of(lib, program, sizeof program) ? program : NULL, path, &why)) {
         text_add(tried, "\n  %s %s: %s", origin, path, text_str(&why));
         free(why.s);
         return 0;

@@ -1,19 +1,20 @@
-"""The AbsRig FMU outside Python: hosts/c/fmu_host.c, a C host on the FMI 2.0 headers, built with gcc.
+"""The six FMUs outside Python: hosts/c/fmu_host.c, a C host on the FMI 2.0 headers, built with gcc
+WITHOUT libpython and run with a clean environment (PATH=/usr/bin:/bin and nothing else, as
+`env -i PATH=/usr/bin:/bin` does). The FMUs' loader (fmus/loader/abs_cosim_loader.c) finds the Python
+that built them (recorded in the FMU) and starts it.
 
-Expected numbers: the same FMU, parameters and brake-torque profile driven from this process through
-cosim.slave.FmuSlave. Both run the same Python code of the FMU with the same inputs, and the host
-prints every value with %.17g (which round-trips a double): equal to 1e-12 (measured 0.0).
+Expected numbers: the same FMU, parameters and inputs driven from this process through
+cosim.slave.FmuSlave, in the same FMI call order (get the outputs, set the inputs, step). Both run the
+same Python code of the FMU on the same numbers (the host prints %.17g, which round-trips a double,
+and reads its inputs from a CSV written with repr), so the results are equal bit for bit.
 
-The host needs, because a pythonfmu binary is not linked to libpython (hosts/README.md):
-LD_PRELOAD = the shared libpython of the interpreter the FMU was built with, PYTHONHOME = that
-interpreter's prefix (sys.base_prefix), and PYTHONPATH = the site-packages holding numpy (here the
-venv's). The host runs with exactly these three variables and PATH = os.defpath, nothing inherited.
+The loader's failure messages are checked here too, through this host: a named interpreter without
+numpy, a named interpreter that does not exist, every form of file: URI, and calls after fmi2Fatal.
 """
+import math
 import os
 import shutil
 import subprocess
-import sys
-import sysconfig
 from pathlib import Path
 
 import numpy as np
@@ -24,35 +25,16 @@ SOURCE = ROOT / "hosts" / "c" / "fmu_host.c"
 STEP, STOP, SWITCH, TB0, TB1 = 1e-3, 3.0, 0.1, 0.0, 5.0
 PARAMETERS = {"v0": 15.0, "friction_model": "lugre", "road": "wet", "noise_power": 1e-8, "seed": 7}
 COLUMNS = ["omega1", "omega2", "vehicle_speed", "slip", "distance"]
+#: the clean environment of every host run
+CLEAN = {"PATH": "/usr/bin:/bin"}
+DEBIAN_PYTHON = Path("/usr/bin/python3")
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc is not installed: the C host cannot be built")
 
 
-def libpython() -> Path:
-    """The shared libpython of this interpreter (what a non-Python host must preload)."""
-    libdir = Path(sysconfig.get_config_var("LIBDIR") or "")
-    names = [sysconfig.get_config_var("INSTSONAME"), sysconfig.get_config_var("LDLIBRARY")]
-    multiarch = sysconfig.get_config_var("MULTIARCH") or ""
-    for folder in (libdir, libdir / multiarch):
-        for name in filter(None, names):
-            if name.endswith(".a"):
-                continue
-            if (folder / name).is_file():
-                return folder / name
-    pytest.fail(f"no shared libpython for {sys.executable} (LIBDIR {libdir}, {names}): a pythonfmu FMU "
-                f"cannot run in a non-Python host with this interpreter; use a Python built with "
-                f"--enable-shared or install the distribution's libpython{sysconfig.get_python_version()}")
-
-
-def host_env() -> dict[str, str]:
-    site_packages = Path(np.__file__).resolve().parent.parent
-    return {"PATH": os.defpath, "LD_PRELOAD": str(libpython()),
-            "PYTHONHOME": sys.base_prefix, "PYTHONPATH": str(site_packages)}
-
-
 @pytest.fixture(scope="module")
 def host(tmp_path_factory):
-    """The host, compiled as hosts/c/Makefile does (gcc directly: make is not required)."""
+    """The host, compiled as hosts/c/Makefile does (gcc directly: make is not required), no -lpython."""
     import fmpy
 
     headers = Path(fmpy.__file__).parent / "c-code"
@@ -62,28 +44,42 @@ def host(tmp_path_factory):
            "-o", str(out), str(SOURCE), "-ldl", "-lm"]
     build = subprocess.run(cmd, capture_output=True, text=True)
     assert build.returncode == 0, build.stderr
+    needed = subprocess.run(["ldd", str(out)], capture_output=True, text=True).stdout
+    assert "libpython" not in needed, needed
     return out
 
 
 @pytest.fixture(scope="module")
-def absrig_dir(fmus, tmp_path_factory):
+def unzipped(fmus, tmp_path_factory):
+    """Name -> folder of each FMU, unzipped."""
     from fmpy import extract
 
-    folder = tmp_path_factory.mktemp("AbsRig")
-    extract(str(fmus["AbsRig"]), str(folder))
-    return folder
+    folders = {}
+    for name, path in fmus.items():
+        folders[name] = tmp_path_factory.mktemp(name)
+        extract(str(path), str(folders[name]))
+    return folders
 
 
-def run_host(host, folder, parameters, *extra) -> subprocess.CompletedProcess:
+def run_host(host, folder, parameters=None, *extra, env=None) -> subprocess.CompletedProcess:
     args = [str(host), str(folder)]
-    for name, value in parameters.items():
+    for name, value in (parameters or {}).items():
         args += ["--set", f"{name}={value}"]
-    args += ["--step", repr(STEP), "--stop", repr(STOP), "--switch", repr(SWITCH),
-             "--torque-before", repr(TB0), "--torque-after", repr(TB1), *extra]
-    return subprocess.run(args, capture_output=True, text=True, env=host_env(), timeout=120)
+    return subprocess.run([*args, *extra], capture_output=True, text=True, env=env or CLEAN, timeout=300)
 
 
-def run_python(path, parameters) -> np.ndarray:
+def profile_args():
+    return ["--step", repr(STEP), "--stop", repr(STOP), "--switch", repr(SWITCH),
+            "--torque-before", repr(TB0), "--torque-after", repr(TB1)]
+
+
+def table(result) -> tuple[list[str], np.ndarray]:
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.splitlines()
+    return lines[0].split(","), np.array([[float(x) for x in line.split(",")] for line in lines[1:]])
+
+
+def run_python_plant(path, parameters) -> np.ndarray:
     """The host's loop through FmuSlave: row at t_k, then the profile's torque held over [t_k, t_k+1)."""
     from cosim.slave import FmuSlave
 
@@ -104,32 +100,178 @@ def run_python(path, parameters) -> np.ndarray:
     return np.array(rows)
 
 
-def test_c_host_reproduces_the_python_host(host, absrig_dir, fmus):
-    result = run_host(host, absrig_dir, PARAMETERS)
-    assert result.returncode == 0, result.stderr
-    lines = result.stdout.splitlines()
-    assert lines[0] == "time," + ",".join(COLUMNS)
-    got = np.array([[float(x) for x in line.split(",")] for line in lines[1:]])
-    want = run_python(fmus["AbsRig"], PARAMETERS)
+def test_c_host_runs_the_plant_without_python_and_reproduces_the_python_host(host, unzipped, fmus):
+    result = run_host(host, unzipped["AbsRig"], PARAMETERS, *profile_args())
+    header, got = table(result)
+    assert header == ["time", *COLUMNS]
+    want = run_python_plant(fmus["AbsRig"], PARAMETERS)
     assert "car at rest" in result.stderr and got.shape == want.shape, (got.shape, want.shape, result.stderr)
     assert 1.0 < got[-1, 0] < STOP, "the wet-road LuGre car (15 m/s) stops under 5 N.m before 3 s"
-    assert np.abs(got - want).max() <= 1e-12
+    assert np.array_equal(got, want), np.abs(got - want).max()
     assert got[0, 3] == 15.0 and got[-1, 3] < 0.011, "v0 was set; the run ends at standstill (stop_speed)"
 
 
-def test_c_host_reports_an_fmi_error_with_the_fmu_message(host, absrig_dir):
+def input_profile(name: str, k: int) -> float:
+    """A synthetic braking manoeuvre (1 s): speed falling from 19.4 m/s, slip rising then oscillating."""
+    t = k * STEP
+    speed = 19.4 - 8.0 * t
+    slip = min(0.25, 2.0 * t) + 0.03 * math.sin(40.0 * t)
+    omega2 = speed / 0.0995
+    return {"vehicle_speed": speed, "slip": slip, "slip_ref": 0.2 + 0.01 * math.sin(5.0 * t),
+            "omega2": omega2, "omega1": omega2 * (1.0 - slip)}[name]
+
+
+#: parameters of the table runs: the reference in its velocity mode (its constant mode ignores the input)
+TABLE_PARAMETERS = {"SlipReference": {"mode": "velocity"}}
+
+
+def run_python_table(path, inputs, outputs, rows, parameters) -> np.ndarray:
+    """The host's --inputs loop through FmuSlave: outputs at t_k, then row k's inputs over [t_k, t_k+1)."""
+    from cosim.slave import FmuSlave
+
+    out = []
+    with FmuSlave(path, "fmu") as fmu:
+        fmu.initialize(parameters, stop_time=STOP)
+        kinds = {name: fmu.variable(name).type for name in outputs}
+        reals = [n for n in outputs if kinds[n] == "Real"]
+        bools = [n for n in outputs if kinds[n] == "Boolean"]
+        get_real, get_bool = fmu.real_getter(reals), fmu.boolean_getter(bools) if bools else (lambda: [])
+        set_inputs = fmu.real_setter(inputs)
+        for k in range(len(rows)):
+            values = dict(zip(reals, get_real())) | dict(zip(bools, get_bool()))
+            out.append([k * STEP, *[float(values[n]) for n in outputs]])
+            if k == len(rows) - 1:
+                break
+            set_inputs(rows[k])
+            fmu.do_step(k * STEP, STEP)
+    return np.array(out)
+
+
+@pytest.mark.parametrize("name", ["SlipReference", "PidController", "GrayPidController", "SmcController",
+                                  "GraySmcController"])
+def test_c_host_drives_each_controller_fmu_from_a_csv_like_the_python_host(host, unzipped, fmus, name, tmp_path):
+    from cosim.slave import FmuSlave
+
+    with FmuSlave(fmus[name], "probe") as probe:
+        inputs = probe.names("input")
+        outputs = [n for n in probe.names("output") if probe.variable(n).type in ("Real", "Boolean")]
+    assert inputs and outputs, (inputs, outputs)
+    n_rows = round(1.0 / STEP) + 1
+    rows = [[input_profile(n, k) for n in inputs] for k in range(n_rows)]
+    csv = tmp_path / "inputs.csv"
+    csv.write_text("time," + ",".join(inputs) + "\n" +
+                   "".join(repr(k * STEP) + "," + ",".join(map(repr, row)) + "\n" for k, row in enumerate(rows)))
+    result = run_host(host, unzipped[name], TABLE_PARAMETERS.get(name), "--inputs", str(csv), "--outputs", ",".join(outputs),
+                      "--step", repr(STEP), "--stop", repr(STOP))
+    header, got = table(result)
+    assert header == ["time", *outputs] and got.shape == (n_rows, 1 + len(outputs)), (header, got.shape)
+    want = run_python_table(fmus[name], inputs, outputs, rows, TABLE_PARAMETERS.get(name, {}))
+    assert np.array_equal(got, want), np.abs(got - want).max()
+    assert np.ptp(got[:, 1]) > 0, f"{name}'s first output {outputs[0]} never moved: the inputs did not reach it"
+
+
+def test_c_host_reports_an_fmi_error_with_the_fmu_message(host, unzipped):
     """A parameter out of range: fmi2ExitInitializationMode fails (pythonfmu: fmi2Fatal), the host
     says which call and passes on the FMU's message, exits with code 3 and prints no row."""
-    result = run_host(host, absrig_dir, {"v0": -1.0})
+    result = run_host(host, unzipped["AbsRig"], {"v0": -1.0}, *profile_args())
     assert result.returncode == 3, result.stderr
     assert "fmi2ExitInitializationMode returned fmi2Fatal" in result.stderr
     assert "v0 = -1.0 is out of range" in result.stderr
     assert result.stdout == ""
 
 
-def test_c_host_without_libpython_fails_cleanly(host, absrig_dir):
-    """What a user sees without LD_PRELOAD: dlopen fails on an undefined Python symbol (exit code 2)."""
-    env = {k: v for k, v in host_env().items() if k != "LD_PRELOAD"}
-    result = subprocess.run([str(host), str(absrig_dir), "--stop", "0.01"], capture_output=True, text=True,
-                            env=env, timeout=60)
-    assert result.returncode == 2 and "undefined symbol: _Py" in result.stderr, result.stderr
+def test_after_fmi2fatal_no_call_reaches_pythonfmu(host, unzipped):
+    """After fmi2Fatal the host calls fmi2GetReal, fmi2DoStep and fmi2FreeInstance anyway: the loader
+    refuses the calls with fmi2Error (logged) and frees nothing; the host ends normally (exit 3, no
+    crash: without the guard pythonfmu would release its Python objects a second time)."""
+    result = run_host(host, unzipped["AbsRig"], {"v0": -1.0}, "--probe-after-fatal", *profile_args())
+    assert result.returncode == 3, result.stderr
+    assert "after fmi2Fatal: fmi2GetReal -> fmi2Error" in result.stderr
+    assert "after fmi2Fatal: fmi2DoStep -> fmi2Error" in result.stderr
+    assert "after fmi2Fatal: fmi2FreeInstance returned" in result.stderr
+    assert "fmi2GetReal refused: an earlier call of this instance returned fmi2Fatal" in result.stderr
+
+
+@pytest.mark.skipif(not DEBIAN_PYTHON.exists(), reason="no /usr/bin/python3")
+def test_a_python_without_numpy_is_named_with_the_command_that_fixes_it(host, unzipped):
+    check = subprocess.run([str(DEBIAN_PYTHON), "-c", "import numpy"], capture_output=True)
+    if check.returncode == 0:
+        pytest.skip(f"{DEBIAN_PYTHON} has numpy here")
+    env = dict(CLEAN, ABS_COSIM_PYTHON=str(DEBIAN_PYTHON))
+    result = run_host(host, unzipped["AbsRig"], None, "--stop", "0.01", env=env)
+    assert result.returncode == 3 and "fmi2Instantiate returned NULL" in result.stderr, result.stderr
+    assert "[fmi2Error] [logStatusError] fmi2Instantiate failed: numpy is not importable in the Python " \
+           f"{DEBIAN_PYTHON} (ModuleNotFoundError: No module named 'numpy')" in result.stderr, result.stderr
+    assert f"`{DEBIAN_PYTHON} -m pip install numpy`" in result.stderr
+
+
+def test_no_python_found_lists_what_was_tried(host, unzipped, tmp_path):
+    missing = tmp_path / "no" / "python3"
+    result = run_host(host, unzipped["AbsRig"], None, "--stop", "0.01",
+                      env=dict(CLEAN, ABS_COSIM_PYTHON=str(missing)))
+    assert result.returncode == 3, result.stderr
+    assert "fmi2Instantiate failed: no Python found" in result.stderr
+    assert f"ABS_COSIM_PYTHON {missing}: No such file or directory" in result.stderr
+
+
+def test_abs_cosim_python_may_name_a_libpython(host, unzipped):
+    """ABS_COSIM_PYTHON = the build interpreter's shared libpython: found, but that library alone does
+    not know the venv, so numpy is only there when the base installation has it (here: not): the
+    message names the Python's interpreter and the fix."""
+    import sysconfig
+    import sys
+
+    lib = Path(sysconfig.get_config_var("LIBDIR") or "") / (sysconfig.get_config_var("INSTSONAME") or "")
+    if not lib.is_file():
+        pytest.skip(f"{sys.executable} has no shared libpython")
+    result = run_host(host, unzipped["AbsRig"], None, "--stop", "0.01", env=dict(CLEAN, ABS_COSIM_PYTHON=str(lib)))
+    base_has_numpy = subprocess.run([str(Path(sys.base_prefix) / "bin" / "python3"), "-c", "import numpy"],
+                                    capture_output=True).returncode == 0
+    if base_has_numpy:
+        assert result.returncode == 0, result.stderr
+    else:
+        assert result.returncode == 3, result.stderr
+        assert f"loaded from {lib}" in result.stderr and "-m pip install numpy" in result.stderr, result.stderr
+
+
+@pytest.mark.parametrize("form", ["file:///{p}", "file:/{p}", "file://localhost/{p}", "file://LOCALHOST/{p}",
+                                  "FILE:///{p}", "percent-encoded"])
+def test_every_file_uri_form_reaches_the_fmu(host, unzipped, form):
+    """pythonfmu 0.7.0 alone segfaults on file:/p and file://localhost/p; the loader decodes them all."""
+    from urllib.parse import quote
+
+    resources = (unzipped["AbsRig"] / "resources").resolve()
+    if form == "percent-encoded":
+        # every byte of every path segment escaped (the separators stay: %2F would be data, not a "/")
+        uri = "file://" + "/".join("".join(f"%{b:02X}" for b in part.encode()) for part in str(resources).split("/"))
+    else:
+        uri = form.format(p=quote(str(resources).lstrip("/")))
+    result = run_host(host, unzipped["AbsRig"], {"v0": 12.0}, "--resource-uri", uri, "--stop", "0.01")
+    header, got = table(result)
+    assert got.shape == (11, 6) and got[0, 3] == 12.0, (uri, result.stderr)
+
+
+def test_a_remote_or_malformed_uri_is_refused_with_a_message(host, unzipped):
+    for uri, why in [("file://example.org/tmp/x", "names the host 'example.org'"),
+                     ("http://localhost/x", "is not a file URI"),
+                     ("file:///tmp/%zz/x", "invalid percent escape")]:
+        result = run_host(host, unzipped["AbsRig"], None, "--resource-uri", uri, "--stop", "0.01")
+        assert result.returncode == 3 and why in result.stderr, (uri, result.stderr)
+
+
+def test_an_fmu_under_a_non_ascii_folder_loads(host, fmus, tmp_path):
+    """fmpy and this host hand pythonfmu a percent-encoded URI for such a folder (RFC 8089), which
+    pythonfmu 0.7.0 cannot decode; the loader decodes it to the UTF-8 path."""
+    from fmpy import extract
+
+    folder = tmp_path / "Bremsprüfstand ü€ 試験" / "AbsRig"
+    folder.mkdir(parents=True)
+    extract(str(fmus["AbsRig"]), str(folder))
+    uri = (folder / "resources").resolve().as_uri()
+    assert "%C3%BC" in uri
+    result = run_host(host, folder, {"v0": 11.0}, "--resource-uri", uri, "--stop", "0.01")
+    header, got = table(result)
+    assert got[0, 3] == 11.0, result.stderr
+    # and the host's own URI (file:// + the raw UTF-8 path)
+    header, got = table(run_host(host, folder, {"v0": 11.0}, "--stop", "0.01"))
+    assert got[0, 3] == 11.0
