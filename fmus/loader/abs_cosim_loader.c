@@ -154,19 +154,32 @@ static const char *status_category(fmi2Status s) {
     }
 }
 
-/* Log through the host's logger (the message is passed as "%s", so '%' in it is harmless). */
+/* Log through the host's logger. The text is the format itself with every '%' doubled: a host that
+ * formats it (FMI 2.0) prints the text, and one that cannot read variadic arguments (fmpy's ctypes
+ * logger) still gets the words. */
 static void say(const fmi2CallbackFunctions *cb, const char *name, fmi2Status status, const char *fmt, ...) {
-    char *text = malloc(MESSAGE_SIZE);
-    if (!text) return;
+    char *text = malloc(MESSAGE_SIZE), *escaped = malloc(2 * MESSAGE_SIZE);
+    if (!text || !escaped) {
+        free(text);
+        free(escaped);
+        return;
+    }
     va_list args;
     va_start(args, fmt);
     vsnprintf(text, MESSAGE_SIZE, fmt, args);
     va_end(args);
+    char *q = escaped;
+    for (const char *p = text; *p; p++) {
+        if (*p == '%') *q++ = '%';
+        *q++ = *p;
+    }
+    *q = '\0';
     if (cb && cb->logger)
-        cb->logger(cb->componentEnvironment, name ? name : "", status, status_category(status), "%s", text);
+        cb->logger(cb->componentEnvironment, name ? name : "", status, status_category(status), escaped);
     else
         fprintf(stderr, "[%s] %s\n", name ? name : "", text);
     free(text);
+    free(escaped);
 }
 
 /* pythonfmu's messages: passed on unchanged (pythonfmu passes its text as the format, without
@@ -884,7 +897,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     }
     real.SetDebugLogging(in->inner, loggingOn, 0, NULL);
     if (in->captured && loggingOn && in->host.logger) /* not expected on success; passed on as pythonfmu would */
-        in->host.logger(in->host.componentEnvironment, name, fmi2OK, "logAll", "%s", in->captured);
+        in->host.logger(in->host.componentEnvironment, name, fmi2OK, "logAll", in->captured);
     free(in->captured);
     in->captured = NULL;
     free(uri);
