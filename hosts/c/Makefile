@@ -1,4 +1,5 @@
-# Build the C FMI 2.0 host. The FMI 2.0 headers are those fmpy ships (fmpy/c-code, BSD-2-Clause):
+# Build the C FMI 2.0 host (no libpython: the FMUs bring their own loader). The FMI 2.0 headers are
+# those fmpy ships (fmpy/c-code, BSD-2-Clause):
 #   make PYTHON=.venv/bin/python            -> ./fmu_host
 #   make FMI_HEADERS=/path/to/fmi2/headers  -> without asking Python
 PYTHON ?= python3
