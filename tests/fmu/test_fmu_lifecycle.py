@@ -211,21 +211,17 @@ def test_refused_initializations_through_fmuslave_leave_the_process_sound(fmus, 
     assert report["finite"]
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "pythonfmu 0.7.0 bug: a Python exception in an FMI call (here the ValueError that "
-    "exit_initialization_mode raises for a bad parameter: fmi2Fatal) runs "
-    "PySlaveInstance::handle_py_exception -> cleanPyObject(), which Py_XDECREFs pClass_, pInstance_ "
-    "and pMessages_ without clearing them; fmi2FreeInstance (~PySlaveInstance -> cleanPyObject()) "
-    "decrefs them again. Measured: one reference fewer on the instance after freeInstance (AbsRig 50 vs "
-    "51, SmcController 41 vs 42); a process that frees 10 such instances with gc.collect() after each "
-    "segfaulted in 13 of 15 runs. "
-    "cosim.slave.FmuSlave avoids it by never calling the FMU again after fmi2Fatal (FMI 2.0 2.1.3)"))
 @pytest.mark.parametrize("name", ["AbsRig", "SmcController"])
 def test_freeing_an_instance_after_fmi2fatal_drops_no_reference(fmus, tmp_path, name):
-    """Documents the upstream bug that FmuSlave works around (strict xfail: if pythonfmu or the
-    adapter compensates it, this passes and the marker must go). 3 cycles whose initialization fails,
-    each then terminated and freed, against 3 successful cycles: right after fmi2FreeInstance the
-    instance's Python object must hold as many references on both paths."""
+    """pythonfmu 0.7.0 bug: a Python exception in an FMI call (here the ValueError that
+    exit_initialization_mode raises for a bad parameter: fmi2Fatal) runs handle_py_exception ->
+    cleanPyObject(), which Py_XDECREFs pClass_, pInstance_ and pMessages_ without clearing them, and
+    fmi2FreeInstance (~PySlaveInstance) decrefs them again (measured with pythonfmu's own binary: one
+    reference fewer on the instance, and a process freeing 10 such instances with gc.collect() after
+    each segfaulted in 13 of 15 runs). The FMUs' loader (fmus/loader) lets no call of such an instance
+    reach pythonfmu, fmi2Terminate and fmi2FreeInstance included. 3 cycles whose initialization fails,
+    each then terminated and freed through fmpy, against 3 successful cycles: right after
+    fmi2FreeInstance the instance's Python object holds as many references on both paths."""
     good = report_of(lifecycle(tmp_path, fmus[name], host_import=True, cycles=3))
     bad = report_of(lifecycle(tmp_path, fmus[name], host_import=True, bad=BAD_PARAMETER[name], cycles=3))
     assert bad["statuses"] == [4] * 3, "each failed cycle must return fmi2Fatal"
