@@ -275,3 +275,68 @@ def test_an_fmu_under_a_non_ascii_folder_loads(host, fmus, tmp_path):
     # and the host's own URI (file:// + the raw UTF-8 path)
     header, got = table(run_host(host, folder, {"v0": 11.0}, "--stop", "0.01"))
     assert got[0, 3] == 11.0
+
+
+TWO_FMUS = r"""
+/* two FMUs in one process without Python: the second loader finds the Python the first one started */
+#include <dlfcn.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include "fmi2FunctionTypes.h"
+
+static void logger(fmi2ComponentEnvironment e, fmi2String n, fmi2Status s, fmi2String c, fmi2String m, ...) {
+    (void)e; (void)c; fprintf(stderr, "[%s] %d %s\n", n, (int)s, m);
+}
+
+int main(int argc, char **argv) {
+    fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
+    for (int i = 1; i + 3 < argc; i += 4) {
+        /* argv: library guid resources-uri output-vr, per FMU */
+        void *lib = dlopen(argv[i], RTLD_NOW | RTLD_LOCAL);
+        if (!lib) { fprintf(stderr, "%s\n", dlerror()); return 2; }
+        fmi2InstantiateTYPE *inst = (fmi2InstantiateTYPE *)dlsym(lib, "fmi2Instantiate");
+        fmi2SetupExperimentTYPE *setup = (fmi2SetupExperimentTYPE *)dlsym(lib, "fmi2SetupExperiment");
+        fmi2EnterInitializationModeTYPE *enter = (fmi2EnterInitializationModeTYPE *)dlsym(lib, "fmi2EnterInitializationMode");
+        fmi2ExitInitializationModeTYPE *leave = (fmi2ExitInitializationModeTYPE *)dlsym(lib, "fmi2ExitInitializationMode");
+        fmi2DoStepTYPE *step = (fmi2DoStepTYPE *)dlsym(lib, "fmi2DoStep");
+        fmi2GetRealTYPE *get = (fmi2GetRealTYPE *)dlsym(lib, "fmi2GetReal");
+        fmi2FreeInstanceTYPE *release = (fmi2FreeInstanceTYPE *)dlsym(lib, "fmi2FreeInstance");
+        fmi2Component c = inst("fmu", fmi2CoSimulation, argv[i + 1], argv[i + 2], &cb, fmi2False, fmi2False);
+        if (!c) { fprintf(stderr, "instantiate failed\n"); return 3; }
+        fmi2ValueReference vr = (fmi2ValueReference)atoi(argv[i + 3]);
+        fmi2Real y = 0;
+        if (setup(c, fmi2False, 0, 0, fmi2False, 0) || enter(c) || leave(c)) return 3;
+        for (int k = 0; k < 5; k++) if (step(c, k * 1e-3, 1e-3, fmi2True)) return 3;
+        if (get(c, &vr, 1, &y)) return 3;
+        printf("%.17g\n", y);
+        release(c);
+    }
+    fflush(stdout);
+    return 0;
+}
+"""
+
+
+def test_two_fmus_in_one_process_without_python(unzipped, tmp_path):
+    """The plant and a controller in one C process (no libpython): the first loader starts Python, the
+    second finds it running and uses it, as in a Python host."""
+    import fmpy
+    from fmpy import read_model_description
+
+    source = tmp_path / "two.c"
+    source.write_text(TWO_FMUS)
+    exe = tmp_path / "two"
+    headers = Path(fmpy.__file__).parent / "c-code"
+    build = subprocess.run(["gcc", "-O2", "-std=c11", "-Wall", "-Werror", f"-I{headers}", "-o", str(exe),
+                            str(source), "-ldl"], capture_output=True, text=True)
+    assert build.returncode == 0, build.stderr
+    args, outputs = [], {"AbsRig": "vehicle_speed", "PidController": "brake_torque"}
+    for name, output in outputs.items():
+        md = read_model_description(str(unzipped[name]))
+        vr = next(v.valueReference for v in md.modelVariables if v.name == output)
+        args += [str(unzipped[name] / "binaries" / "linux64" / f"{name}.so"), md.guid,
+                 (unzipped[name] / "resources").resolve().as_uri(), str(vr)]
+    result = subprocess.run([str(exe), *args], capture_output=True, text=True, env=CLEAN, timeout=300)
+    assert result.returncode == 0, result.stderr
+    speed, torque = map(float, result.stdout.split())
+    assert 19.0 < speed < 19.5 and math.isfinite(torque), result.stdout
