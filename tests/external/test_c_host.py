@@ -340,3 +340,19 @@ def test_two_fmus_in_one_process_without_python(unzipped, tmp_path):
     assert result.returncode == 0, result.stderr
     speed, torque = map(float, result.stdout.split())
     assert 19.0 < speed < 19.5 and math.isfinite(torque), result.stdout
+
+
+def test_a_loader_built_with_ziglang_runs_in_the_c_host_like_the_gcc_one(host, fmus, unzipped, tmp_path):
+    """The loader as a machine without a C compiler builds it (python -m ziglang cc): same rows."""
+    pytest.importorskip("ziglang")
+    from fmpy import extract
+
+    from cosim.build import compile_loader, find_compiler
+
+    folder = tmp_path / "AbsRig"
+    extract(str(fmus["AbsRig"]), str(folder))
+    compile_loader(folder / "binaries" / "linux64" / "AbsRig.so", find_compiler("zig"))
+    args = ["--stop", "0.2", "--step", repr(STEP)]
+    header, zig = table(run_host(host, folder, {"v0": 16.0}, *args))
+    header, gcc = table(run_host(host, unzipped["AbsRig"], {"v0": 16.0}, *args))
+    assert zig.shape == (201, 6) and np.array_equal(zig, gcc)

@@ -38,7 +38,7 @@ def _pythonfmu_binary(kind: str) -> Path:
     return next((folder / kind).glob("*.so" if kind == "linux64" else "*.dll"))
 
 
-def test_the_fmu_carries_the_loader_and_pythonfmus_own_libraries(fmus):
+def test_the_fmu_carries_the_loader_and_pythonfmus_own_libraries(fmus, tmp_path):
     with zipfile.ZipFile(fmus["AbsRig"]) as z:
         names = set(z.namelist())
         assert {"binaries/linux64/AbsRig.so", "binaries/linux64/pythonfmu_export.so",
@@ -49,7 +49,12 @@ def test_the_fmu_carries_the_loader_and_pythonfmus_own_libraries(fmus):
         loader = z.read("binaries/linux64/AbsRig.so")
         assert z.read("resources/abs_cosim_python.txt").decode() == sys.executable + "\n"
     assert loader.startswith(b"\x7fELF") and loader != _pythonfmu_binary("linux64").read_bytes()
-    assert b"libpython" not in loader.split(b"abs_cosim_loader")[0][:4096], "the loader links no libpython"
+    if shutil.which("readelf"):
+        (tmp_path / "loader.so").write_bytes(loader)
+        dynamic = subprocess.run(["readelf", "-d", str(tmp_path / "loader.so")], capture_output=True,
+                                 text=True).stdout
+        needed = [line for line in dynamic.splitlines() if "(NEEDED)" in line]
+        assert needed and not [line for line in needed if "python" in line], needed
 
 
 def test_the_loader_exports_every_fmi2_cosimulation_function(tmp_path):
@@ -113,6 +118,16 @@ def test_a_loader_built_with_ziglang_gives_the_same_results(fmus, tmp_path):
     fmu = _with_binary(fmus["AbsRig"], lib.read_bytes(), tmp_path / "AbsRig.fmu")
     parameters = {"v0": 14.0}
     assert np.array_equal(_run_slave(fmu, parameters), _run_slave(fmus["AbsRig"], parameters))
+
+
+def test_without_a_c_compiler_the_build_uses_ziglang():
+    """No cc/gcc on PATH (a machine without a C compiler): the loader is compiled with ziglang."""
+    pytest.importorskip("ziglang")
+    code = "from cosim.build import find_compiler; print(find_compiler().identity)"
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120,
+                            env={"PATH": "/nonexistent", "PYTHONPATH": str(ROOT)})
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.startswith("ziglang ") and "x86_64-linux-gnu" in result.stdout, result.stdout
 
 
 def test_the_build_fingerprint_covers_the_loader_and_the_compiler(monkeypatch, tmp_path):
