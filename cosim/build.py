@@ -109,7 +109,7 @@ def _cc(path: str) -> Compiler:
     try:
         out = subprocess.run([path, "--version"], capture_output=True, text=True, timeout=60)
     except OSError as error:
-        raise BuildError(f"ABS_COSIM_CC={path}: cannot run it ({error})") from None
+        raise BuildError(f"C compiler {path}: cannot run it ({error})") from None
     first = (out.stdout or out.stderr).strip().splitlines()[:1]
     return Compiler((path,), f"{Path(path).resolve()}: {first[0] if first else '?'}")
 
