@@ -97,9 +97,11 @@ for f in AbsRig PidController GrayPidController SmcController GraySmcController 
         --logging-on --log-level warning --log-file "$WORK/fmusim/$f.log" "$FMU_DIR/$f.fmu"; then
     echo "$f: fmusim failed (log: $WORK/fmusim/$f.log)"; status=1; continue
   fi
-  compare simulate "$FMU_DIR/$f.fmu" --input "$input" --stop-time "$stop" --step "$STEP" "${pyset[@]}" \
-      -o "$WORK/python/$f.csv" > /dev/null
-  raw=$(compare compare "$WORK/fmusim/$f.csv" "$WORK/python/$f.csv")
+  if ! compare simulate "$FMU_DIR/$f.fmu" --input "$input" --stop-time "$stop" --step "$STEP" "${pyset[@]}" \
+      -o "$WORK/python/$f.csv" > /dev/null; then
+    echo "$f: the Python run failed"; status=1; continue
+  fi
+  raw=$(compare compare "$WORK/fmusim/$f.csv" "$WORK/python/$f.csv") || { echo "$f: $raw"; status=1; continue; }
   rows=$(sed -n 's/ rows compared//p' <<< "$raw")
   if rounded=$(compare compare --digits 16 --tolerance 0 "$WORK/fmusim/$f.csv" "$WORK/python/$f.csv"); then :; else status=1; fi
   printf '%-18s %6s %7.6g %12s %14s\n' "$f" "$rows" "$stop" "$(awk '/^max/{print $2}' <<< "$raw")" \
