@@ -140,11 +140,12 @@ def simulate(fmu: str | Path, input_csv: str | Path | None, stop_time: float, st
             times = [r[0] for r in data]
             for j, name in enumerate(header[1:], start=1):
                 var = slave.variables.get(name)
-                if var is None or var.causality != "input":
-                    continue                     # fmusim ignores columns that are not inputs
-                if var.type != "Real" or var.variability != "continuous":
-                    raise ValueError(f"{input_csv}: input {name!r} is {var.variability} {var.type}; "
-                                     f"only continuous Real inputs are supported")
+                if var is None:                  # fmusim: "Variable ... not found."
+                    raise ValueError(f"{input_csv}: column {name!r} is no variable of {Path(fmu).name}; "
+                                     f"inputs: {', '.join(slave.names('input'))}")
+                if var.causality != "input" or var.type != "Real" or var.variability != "continuous":
+                    raise ValueError(f"{input_csv}: column {name!r} is a {var.variability} {var.type} "
+                                     f"{var.causality}; only continuous Real inputs are supported")
                 inputs[name] = [r[j] for r in data]
         outputs = slave.names("output")
 

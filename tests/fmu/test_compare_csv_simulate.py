@@ -85,3 +85,11 @@ def test_bad_step_and_input_type_are_refused(fmus, tmp_path):
         cc.simulate(fmus["AbsRig"], None, 1.0, 0.0)
     with pytest.raises(ValueError, match="stop time = 0.0: must be a finite number > the start time"):
         cc.simulate(fmus["AbsRig"], None, 0.0, 1e-3)
+    unknown = tmp_path / "unknown.csv"
+    unknown.write_text("time,torque\n0,1\n")
+    with pytest.raises(ValueError, match="column 'torque' is no variable of AbsRig.fmu; inputs: brake_torque"):
+        cc.simulate(fmus["AbsRig"], unknown, 0.01, 1e-3)
+    parameter = tmp_path / "parameter.csv"
+    parameter.write_text("time,v0\n0,10\n")
+    with pytest.raises(ValueError, match="column 'v0' is a fixed Real parameter; only continuous Real inputs"):
+        cc.simulate(fmus["AbsRig"], parameter, 0.01, 1e-3)
