@@ -46,14 +46,24 @@ def simulate(system: SystemDescription, algorithm: str = "jacobi",
     try:
         for name, path in system.components.items():
             slaves[name] = FmuSlave(path, name)
-        if stop_when and (stop_when[0] not in slaves or stop_when[1] not in slaves[stop_when[0]].variables):
-            stop_when = None
-        values = merge(system.parameters, parameters)
-        _check_values(slaves, values)
-        master = Master(slaves, system.connections, step or system.step,
-                        stop_time if stop_time is not None else system.stop_time, system.start_time,
-                        algorithm, values, stop_when, progress)
-        return master.run()
+        return run_slaves(slaves, system, algorithm, parameters, stop_time, step, progress, stop_when)
     finally:
         for slave in slaves.values():
             slave.close()
+
+
+def run_slaves(slaves: Mapping[str, FmuSlave], system: SystemDescription, algorithm: str = "jacobi",
+               parameters: Mapping[str, Mapping[str, Any]] | None = None, stop_time: float | None = None,
+               step: float | None = None, progress: Callable[[float], None] | None = None,
+               stop_when: tuple[str, str] | None = scenario.STOP_WHEN) -> Result:
+    """:func:`simulate` on slaves that already exist (instantiated, or reset with
+    :meth:`cosim.slave.FmuSlave.reset`), one per component of ``system``; they are left open (a
+    sweep reuses them for its next run)."""
+    if stop_when and (stop_when[0] not in slaves or stop_when[1] not in slaves[stop_when[0]].variables):
+        stop_when = None
+    values = merge(system.parameters, parameters)
+    _check_values(slaves, values)
+    master = Master(slaves, system.connections, step or system.step,
+                    stop_time if stop_time is not None else system.stop_time, system.start_time,
+                    algorithm, values, stop_when, progress)
+    return master.run()

@@ -219,6 +219,17 @@ class FmuSlave:
         self.time = time
         self._call("fmi2DoStep", lambda: self.fmu.doStep(currentCommunicationPoint=time, communicationStepSize=step))
 
+    def reset(self) -> None:
+        """fmi2Reset: the instance back to its state right after fmi2Instantiate (every variable at its
+        start value), its log emptied, ready for ``setup`` again; used to reuse one instance for many
+        runs (``cosim.sweep``). Not allowed after fmi2Fatal (FmuError)."""
+        if getattr(self, "_fatal", False) or not getattr(self, "_alive", False):
+            raise FmuError(self.name, "fmi2Reset", "fatal" if getattr(self, "_fatal", False) else "error",
+                           self.time, ["the instance cannot be reset"])
+        self._call("fmi2Reset", self.fmu.reset)
+        self.log.clear()
+        self.time = None
+
     def close(self) -> None:
         """Terminate and free the instance (errors while closing are ignored: nothing is left to save)."""
         if getattr(self, "_alive", False):

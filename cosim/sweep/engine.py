@@ -1,0 +1,154 @@
+"""The Dask side: a cluster to run on, interrupts that stop it cleanly, and the loop over the runs.
+
+:func:`cluster` yields a ``distributed.Client``: on an existing scheduler (``scheduler`` or the
+environment variable ``DASK_SCHEDULER_ADDRESS``), else on a ``LocalCluster`` of worker processes with
+one thread each (pythonfmu FMUs share one interpreter per process: two threads of one process must
+not step FMUs at once). The local cluster's folders live in one temporary folder, removed at the
+end, also after a worker was killed. While it is open, SIGTERM is turned into KeyboardInterrupt in
+the main thread, and an interrupt kills the local worker processes at once (a run inside an FMU
+cannot be interrupted otherwise) before the cluster closes: nothing keeps running, nothing is left.
+
+A worker that dies is replaced by its nanny and the scheduler gives its runs to another worker;
+a run that took down ``distributed.scheduler.allowed-failures`` + 1 workers (default 3 + 1) comes
+back as ``KilledWorker``.
+"""
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import shutil
+import signal
+import tempfile
+import threading
+from typing import Any, Callable, Iterable, Iterator
+
+ENV_SCHEDULER = "DASK_SCHEDULER_ADDRESS"
+
+
+class ClusterError(RuntimeError):
+    """The scheduler could not be reached."""
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """Within the block, SIGTERM raises KeyboardInterrupt in the main thread (when it is the main thread)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _kill_local_workers(local) -> None:
+    """SIGKILL the worker processes of our own LocalCluster (their runs are lost, their rows not)."""
+    for nanny in list(getattr(local, "workers", {}).values()):
+        pid = getattr(nanny, "pid", None)
+        if pid:
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGKILL)
+
+
+@contextlib.contextmanager
+def cluster(workers: int | None = None, scheduler: str | None = None, dashboard: bool = True,
+            quiet: bool = True) -> Iterator[Any]:
+    """A ``distributed.Client``: on ``scheduler`` (or $DASK_SCHEDULER_ADDRESS) if given, else on a
+    LocalCluster of ``workers`` processes (default: the number of CPUs) with one thread each."""
+    from distributed import Client, LocalCluster
+
+    address = scheduler or os.environ.get(ENV_SCHEDULER) or None
+    level = logging.WARNING if quiet else logging.INFO
+    with sigterm_as_interrupt():
+        if address:
+            try:
+                client = Client(address, timeout="10s")
+            except (OSError, TimeoutError) as error:
+                raise ClusterError(f"cannot reach the Dask scheduler at {address}: {error}") from None
+            try:
+                yield client
+            finally:
+                client.close()
+            return
+        tmp = tempfile.mkdtemp(prefix="abs-cosim-dask-")
+        local = None
+        client = None
+        interrupted = False
+        try:
+            local = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                                 dashboard_address=":0" if dashboard else None, local_directory=tmp,
+                                 silence_logs=level)
+            client = Client(local)
+            yield client
+        except BaseException:
+            interrupted = True
+            raise
+        finally:
+            with sigterm_as_interrupt():       # a second SIGTERM while closing changes nothing
+                if interrupted and local is not None:
+                    _kill_local_workers(local)
+                with contextlib.suppress(Exception):
+                    if client is not None:
+                        client.close(timeout=5)
+                with contextlib.suppress(Exception):
+                    if local is not None:
+                        local.close(timeout=5)
+                shutil.rmtree(tmp, ignore_errors=True)
+
+
+def worker_count(client) -> int:
+    """Threads of the cluster (one per worker process here)."""
+    info = client.scheduler_info()
+    return max(1, sum(w.get("nthreads", 1) for w in info.get("workers", {}).values()))
+
+
+def run_all(client, fn: Callable, items: Iterable[Any], args: tuple = (), window: int | None = None,
+            key: Callable[[Any], str] | None = None) -> Iterator[tuple[Any, Any, BaseException | None]]:
+    """Yield (item, fn(*args, item), None) as the runs finish, or (item, None, error) when the task
+    raised (``distributed.KilledWorker`` when it killed its workers); at most ``window`` runs are
+    submitted at a time (default: 4 per worker thread, at least 16), so a sweep of a million runs
+    does not put a million tasks on the scheduler. Pending runs are cancelled if the consumer stops."""
+    import uuid
+
+    from distributed import as_completed
+
+    token = uuid.uuid4().hex[:8]
+    window = window or max(16, 4 * worker_count(client))
+    source = iter(items)
+    pending: dict[Any, Any] = {}
+    done = as_completed()
+
+    def submit() -> bool:
+        for item in source:
+            name = f"abs-cosim-{key(item) if key else id(item)}-{token}"
+            future = client.submit(fn, *args, item, key=name, pure=False)
+            pending[future] = item
+            done.add(future)
+            return True
+        return False
+
+    try:
+        for _ in range(window):
+            if not submit():
+                break
+        for future in done:
+            item = pending.pop(future)
+            try:
+                yield item, future.result(), None
+            except Exception as error:       # KilledWorker, or an exception inside fn
+                if isinstance(error, (KeyboardInterrupt, SystemExit)):
+                    raise
+                yield item, None, error
+            finally:
+                future.release()
+            submit()
+    finally:
+        if pending:
+            with contextlib.suppress(Exception):
+                client.cancel(list(pending), force=True)
