@@ -41,6 +41,13 @@ with --engine libcosim the tolerance is 0: both engines run the same FMU code on
   abs-cosim report -o docs/report                 # everything: 20 noise seeds, the full H x n grid (~3 min idle)
   abs-cosim report -o /tmp/report --quick --seeds 3
 writes the figures and tables into the folder and the Markdown report next to it (../REPORT.md)""",
+    "sweep": """examples:
+  abs-cosim sweep examples/road_speed.toml -o results/road_speed      # every controller over road x speed
+  abs-cosim sweep examples/monte_carlo.toml -o results/mc --workers 2
+  abs-cosim sweep examples/gain_sensitivity.toml -o results/gains --scheduler tcp://10.0.0.5:8786
+  abs-cosim sweep examples/road_speed.toml -o results/road_speed --summary   # draw the maps (PNG)
+re-running a spec into the same folder does only the runs not stored yet; Ctrl-C keeps what is done;
+the cluster is $DASK_SCHEDULER_ADDRESS when set, else a local one (one process per worker)""",
     "plot-friction": """examples:
   abs-cosim plot-friction -o friction.png
   abs-cosim plot-friction --road wet -o wet.png""",
@@ -299,6 +306,44 @@ def cmd_plot_friction(args) -> int:
     return 0
 
 
+# -- sweep (cosim.sweep): a sub-parser (in parser()) and this handler --------------------------------
+def cmd_sweep(args) -> int:
+    from cosim.sweep import SpecError, run_sweep
+    from cosim.sweep.engine import ClusterError
+
+    out = Path(args.output)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"-o {out}: not a folder")
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers {args.workers} is not allowed: the number of worker processes must be >= 1")
+    if args.summary:
+        from cosim.sweep.summary import write_summary
+
+        try:
+            paths = write_summary(out)
+        except (FileNotFoundError, ValueError) as error:
+            raise UsageError(str(error)) from None
+        for path in paths:
+            print(f"wrote {path}")
+        return 0
+    if not args.spec:
+        raise UsageError("sweep needs a spec: abs-cosim sweep SPEC.toml -o FOLDER (see examples/)")
+    try:
+        summary = run_sweep(args.spec, out, workers=args.workers, scheduler=args.scheduler,
+                            progress=not args.quiet)
+    except (SpecError, ClusterError) as error:
+        raise UsageError(str(error)) from None
+    except KeyboardInterrupt as stop:
+        s = getattr(stop, "summary", None)
+        if s is not None:
+            print(f"abs-cosim: interrupted: {s.skipped + s.done} of {s.planned} runs stored in {s.out} "
+                  f"(run the same command again to resume)", file=sys.stderr)
+        raise KeyboardInterrupt from None
+    print(f"{summary.out}: {summary.planned} runs, {summary.skipped} already stored, {summary.done} done now "
+          f"({summary.failed} failed) in {summary.seconds:.1f} s")
+    return 1 if summary.failed else 0
+
+
 def _version() -> str:
     from plant.version import __version__
 
@@ -365,6 +410,17 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="reduced H x n grid, fewer spread seeds, no wet/ice probes")
     p.add_argument("--jobs", type=int, help="worker processes (default: the number of CPUs)")
     p.add_argument("--markdown", help="path of the Markdown report (default: <output>/../REPORT.md)")
+
+    p = add("sweep", cmd_sweep, "run a scenario sweep or Monte Carlo (TOML spec) on Dask into a Parquet "
+            "dataset; resumes what is stored")
+    p.add_argument("spec", nargs="?", help="the sweep spec (TOML), see examples/")
+    p.add_argument("-o", "--output", required=True, metavar="DIR", help="results folder (Parquet parts in DIR/runs)")
+    p.add_argument("--workers", type=int, help="local worker processes (default: the number of CPUs)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                   help="an existing Dask scheduler (default: $DASK_SCHEDULER_ADDRESS, else a local cluster)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--summary", action="store_true",
+                   help="do not run: draw the maps and distributions of the results in DIR (PNG)")
 
     p = add("plot-friction", cmd_plot_friction,
             "draw the Inteco friction curve and the LuGre family of the paper's Fig. 3; print the peaks")

@@ -23,7 +23,7 @@ The main process never loads an FMU (pythonfmu FMUs run in the importing interpr
 dies is replaced and its unfinished runs are repeated (at most :data:`MAX_RESTARTS` times).
 
 Modules: :mod:`.config` (criteria, readings, roads), :mod:`.experiment` (the runs), :mod:`.pool`
-(the worker processes), :mod:`.analysis` (claims, verdicts, statistics), :mod:`.figures`,
+(the worker processes, on Dask), :mod:`.analysis` (claims, verdicts, statistics), :mod:`.figures`,
 :mod:`.tables`, :mod:`.prose` and :mod:`.markdown` (REPORT.md, one function per section).
 """
 from __future__ import annotations
@@ -40,7 +40,7 @@ from .experiment import (Job, Outcome, Runs, Settings, best_cell_jobs, extra_met
                          prepare_systems, run_metrics)
 from .figures import FIGURES, write_figures
 from .markdown import SECTIONS, render, write_markdown
-from .pool import Progress, duration as _duration, pool_map, run_jobs
+from .pool import Progress, duration as _duration, pool_map, run_jobs, session
 from .tables import TABLES, claims_markdown, metrics_markdown, metrics_section, noise_markdown, write_tables
 
 __all__ = ["main_report", "Claim", "Job", "Outcome", "Runs", "Settings", "Progress", "FIGURES", "TABLES",
@@ -96,10 +96,11 @@ def main_report(out_dir: str | Path = "docs/report", seeds: int = 20, quick: boo
                 f"on {workers} worker(s)")
     descriptions = prepare_systems()
     try:
-        outcomes = run_jobs(job_list, descriptions, workers, bar)
-        # stage 2: the recommended (H, n) over the seeds of the paper's cell, for a paired comparison
-        second = best_cell_jobs(s, recommend(Runs(outcomes), s).get("both"))
-        outcomes.update(run_jobs(second, descriptions, workers, bar))
+        with session(workers):     # one Dask cluster for both stages
+            outcomes = run_jobs(job_list, descriptions, workers, bar)
+            # stage 2: the recommended (H, n) over the seeds of the paper's cell, for a paired comparison
+            second = best_cell_jobs(s, recommend(Runs(outcomes), s).get("both"))
+            outcomes.update(run_jobs(second, descriptions, workers, bar))
         if len(second) < len(ROADS) * s.grid_seeds:
             bar.update("the recommended cell is the paper's", n=len(ROADS) * s.grid_seeds - len(second))
     finally:

@@ -1,17 +1,17 @@
 """Running the report's jobs in worker processes, with a progress bar.
 
-The process pool is behind one small function, :func:`pool_map` (concurrent.futures, spawned
-processes): another engine (e.g. Dask) replaces that function and nothing else. :func:`run_jobs`
+The engine is behind one small function, :func:`pool_map`: Dask (``distributed``), the engine of
+``abs-cosim sweep`` (:mod:`cosim.sweep.engine`), on a LocalCluster of one-thread worker processes. :func:`run_jobs`
 adds what the report needs on top: a dead worker is replaced and its unfinished runs are repeated
 (at most :data:`MAX_RESTARTS` times), and the results come back in the order of the jobs, whatever
 the order the workers finish in.
 """
 from __future__ import annotations
 
-import math
-import sys
-import time
+import contextlib
 from typing import Any, Callable, Iterator, Sequence
+
+from distributed.diagnostics.plugin import WorkerPlugin
 
 from .config import MAX_RESTARTS
 from .experiment import Job, Outcome, init_worker, run_job
@@ -21,23 +21,58 @@ class WorkerDied(RuntimeError):
     """A worker process died: the results not yet yielded are lost."""
 
 
+class _Initializer(WorkerPlugin):
+    """A Dask worker plugin running ``initializer(*initargs)`` on every worker, also on a worker that
+    replaces one that died."""
+
+    name = "abs-cosim-report-init"
+
+    def __init__(self, initializer: Callable[..., None], initargs: tuple):
+        self.initializer, self.initargs = initializer, initargs
+
+    def setup(self, worker) -> None:
+        self.initializer(*self.initargs)
+
+
+_SESSION: dict[str, Any] = {}
+
+
+@contextlib.contextmanager
+def session(workers: int) -> Iterator[None]:
+    """Keep one Dask cluster of ``workers`` processes for every :func:`pool_map` inside the block
+    (the report's two stages share it)."""
+    from ..sweep.engine import cluster
+
+    with cluster(workers, dashboard=False) as client:
+        _SESSION["client"] = client
+        try:
+            yield
+        finally:
+            _SESSION.pop("client", None)
+
+
 def pool_map(fn: Callable[[Any], Any], items: Sequence[Any], workers: int,
              initializer: Callable[..., None], initargs: tuple) -> Iterator[tuple[Any, Any]]:
     """Yield (item, fn(item)) for every item as the ``workers`` processes finish them, each process
-    started with ``initializer(*initargs)``; raises :class:`WorkerDied` if a process dies."""
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-    from concurrent.futures.process import BrokenProcessPool
+    started with ``initializer(*initargs)``; raises :class:`WorkerDied` if a run killed its workers.
 
-    context = multiprocessing.get_context("spawn")
-    try:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=initializer,
-                                 initargs=initargs) as pool:
-            futures = {pool.submit(fn, item): item for item in items}
-            for future in as_completed(futures):
-                yield futures[future], future.result()
-    except BrokenProcessPool as error:
-        raise WorkerDied(str(error)) from error
+    The engine is Dask (:func:`cosim.sweep.engine.cluster`: a LocalCluster of one-thread worker
+    processes, or the cluster of an enclosing :func:`session`); a worker that dies is replaced and
+    its runs go to another worker before this gives up on them.
+    """
+    from distributed import KilledWorker
+
+    from ..sweep.engine import cluster, run_all
+
+    with contextlib.ExitStack() as stack:
+        client = _SESSION.get("client") or stack.enter_context(cluster(workers, dashboard=False))
+        client.register_plugin(_Initializer(initializer, initargs), name=_Initializer.name)
+        for item, result, error in run_all(client, fn, items, window=len(items) or 1):
+            if isinstance(error, KilledWorker):
+                raise WorkerDied(str(error))
+            if error is not None:
+                raise error
+            yield item, result
 
 
 def run_jobs(jobs: Sequence[Job], descriptions: dict[str, Any], workers: int, progress: "Progress"
@@ -65,56 +100,5 @@ def run_jobs(jobs: Sequence[Job], descriptions: dict[str, Any], workers: int, pr
     return {job.key: results[job.key] for job in jobs}
 
 
-class Progress:
-    """A text progress bar on stderr: redrawn in place on a terminal, a line per 10 % otherwise.
-
-    ``enabled`` False makes it silent; a callable is called as ``callable(done, total, label)``.
-    """
-
-    def __init__(self, total: int, enabled: bool | Callable[[int, int, str], None] = True, stream=None):
-        self.total, self.done, self.start = max(total, 1), 0, time.perf_counter()
-        self.callback = enabled if callable(enabled) else None
-        self.enabled = bool(enabled) and self.callback is None
-        self.stream = stream or sys.stderr
-        self.tty = getattr(self.stream, "isatty", lambda: False)()
-        self._last_decile = -1
-        self.label = ""
-
-    def update(self, label: str = "", n: int = 1) -> None:
-        self.done += n
-        if label:
-            self.label = label
-        if self.callback:
-            self.callback(self.done, self.total, self.label)
-        if not self.enabled:
-            return
-        frac = min(self.done / self.total, 1.0)
-        elapsed = time.perf_counter() - self.start
-        eta = elapsed * (1 - frac) / frac if frac > 0 else math.nan
-        bar = "#" * int(30 * frac) + "." * (30 - int(30 * frac))
-        text = (f"report [{bar}] {self.done}/{self.total} runs {100 * frac:3.0f}%  "
-                f"{duration(elapsed)} elapsed, ~{duration(eta)} left  {self.label}")
-        if self.tty:
-            self.stream.write("\r" + text[:150].ljust(150))
-        elif int(10 * frac) != self._last_decile:
-            self._last_decile = int(10 * frac)
-            self.stream.write(text + "\n")
-        self.stream.flush()
-
-    def message(self, text: str) -> None:
-        if self.enabled:
-            self.stream.write(("\r" + " " * 150 + "\r" if self.tty else "") + text + "\n")
-            self.stream.flush()
-
-    def close(self) -> None:
-        if self.enabled and self.tty:
-            self.stream.write("\n")
-            self.stream.flush()
-
-
-def duration(seconds: float) -> str:
-    """A duration as "42s" or "3m05s" ("?" if not finite)."""
-    if not math.isfinite(seconds):
-        return "?"
-    seconds = int(round(seconds))
-    return f"{seconds // 60}m{seconds % 60:02d}s" if seconds >= 60 else f"{seconds}s"
+# the progress bar is shared with cosim.sweep
+from ..sweep.progress import Progress, duration  # noqa: E402,F401

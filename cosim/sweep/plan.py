@@ -128,16 +128,22 @@ class _Checker:
             raise SpecError(f"{where}: {name.split('.', 1)[0]}.{error}") from None
 
 
-def check(spec: Spec, label: str, system) -> None:
-    """Every value the spec gives ``system`` (case ``label``): SpecError naming the first bad one."""
+def check(spec: Spec, label: str, system) -> set[str]:
+    """Every value the spec gives ``system`` (case ``label``): SpecError naming the first bad one.
+    Returns the optional targets the system does not have."""
     c = _Checker(label, system)
     case = next(x for x in spec.cases if x.label == label)
     for name, value in spec.fixed.items():
         c.value(f"fixed.{name}", name, value)
     for name, value in case.params.items():
         c.value(f"systems[{label}].params.{name}", name, value)
+    missing = set()
     for f in spec.factors:
         for t in f.targets:
+            comp, var = t.split(".", 1)
+            if t in f.optional and var not in c.variables.get(comp, {}):
+                missing.add(t)
+                continue
             for value in f.values:
                 c.value(f"vary.{f.name}", t, value)
     if spec.sample:
@@ -153,6 +159,7 @@ def check(spec: Spec, label: str, system) -> None:
             raise SpecError(f"stop_when: {'.'.join(spec.stop_when)} is a {v.type} output, not a Boolean")
     for s in spec.signals:
         c.variable("signals", s, ("output",))
+    return missing
 
 
 def make_plan(spec: Spec, fmu_dir: Path | None = None) -> Plan:
@@ -164,6 +171,7 @@ def make_plan(spec: Spec, fmu_dir: Path | None = None) -> Plan:
     systems: dict[str, SystemPlan] = {}
     fmus: dict[str, tuple[str, bytes]] = {}
     identities = {}
+    missing: dict[str, set[str]] = {}
     for case in spec.cases:
         try:
             system = _read_system(case.system, fmu_dir)
@@ -171,7 +179,7 @@ def make_plan(spec: Spec, fmu_dir: Path | None = None) -> Plan:
             raise SpecError(f"{spec.source}: systems: {error}") from None
         try:
             try:
-                check(spec, case.label, system)
+                missing[case.label] = check(spec, case.label, system)
             except SpecError as error:
                 raise SpecError(f"{spec.source}: {error}") from None
             components = {}
@@ -188,5 +196,5 @@ def make_plan(spec: Spec, fmu_dir: Path | None = None) -> Plan:
         systems[case.label] = plan
         identities[case.label] = plan.identity(spec)
     plan = Plan(spec, systems, fmus)
-    plan.runs = expand(spec, identities)
+    plan.runs = expand(spec, identities, missing)
     return plan

@@ -26,7 +26,8 @@ Layout (every key but ``systems`` is optional; see ``examples/*.toml``)::
     scale = 0.2777777777777778              # values x scale (here km/h -> m/s)
     [vary.road]                             # a named factor setting several variables at once
     values = ["dry", "wet", "snow", "ice"]
-    set = ["plant.road", "reference.road", "controller.road"]
+    set = ["plant.road", "reference.road"]
+    optional = ["controller.road"]          # only in the systems that have it (the SMCs)
 
     [sample]                                # n random or Latin-hypercube points, crossed with the grid
     method = "lhs"                          # or "random"
@@ -91,6 +92,7 @@ class Factor:
     name: str
     values: tuple
     targets: tuple[str, ...]
+    optional: tuple[str, ...] = ()            # set only in the systems that have the variable
 
 
 @dataclass(frozen=True)
@@ -166,9 +168,10 @@ def _factor(key: str, entry: Any) -> Factor:
         entry = {"values": entry}
     if not isinstance(entry, dict):
         raise _fail(where, "expected a list of values or a table with values, or start/stop/num")
-    unknown = set(entry) - {"values", "start", "stop", "num", "scale", "set"}
+    unknown = set(entry) - {"values", "start", "stop", "num", "scale", "set", "optional"}
     if unknown:
-        raise _fail(where, f"unknown key {sorted(unknown)[0]!r}; allowed: values, start, stop, num, scale, set")
+        raise _fail(where, f"unknown key {sorted(unknown)[0]!r}; allowed: values, start, stop, num, scale, set, "
+                           f"optional")
     if "values" in entry:
         if {"start", "stop", "num"} & set(entry):
             raise _fail(where, "give either values or start/stop/num, not both")
@@ -201,7 +204,11 @@ def _factor(key: str, entry: Any) -> Factor:
     targets = tuple(_name(f"{where}.set", t) for t in targets)
     if "set" not in entry:
         _name(where, key)
-    return Factor(key, tuple(values), targets)
+    optional = entry.get("optional", [])
+    if not isinstance(optional, list):
+        raise _fail(where + ".optional", f"{optional!r} is not a list of component.variable names")
+    optional = tuple(_name(f"{where}.optional", t) for t in optional)
+    return Factor(key, tuple(values), targets + optional, optional)
 
 
 def _sample(entry: Any) -> Sample:
@@ -397,9 +404,11 @@ def run_key(system: dict[str, Any], params: dict[str, dict[str, Any]]) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:24]
 
 
-def expand(spec: Spec, identities: dict[str, dict[str, Any]]) -> list[Run]:
+def expand(spec: Spec, identities: dict[str, dict[str, Any]], missing: dict[str, set[str]] | None = None
+           ) -> list[Run]:
     """Every run of ``spec``: cases x grid x sample x seeds, in that order. ``identities`` gives, per
-    case label, what identifies its system (see :func:`run_key`)."""
+    case label, what identifies its system (see :func:`run_key`); ``missing`` the optional targets
+    a case's system does not have."""
     grid = list(itertools.product(*[f.values for f in spec.factors]))
     points = sample_points(spec.sample) if spec.sample else [{}]
     seeds = spec.seeds or (None,)
@@ -412,7 +421,8 @@ def expand(spec: Spec, identities: dict[str, dict[str, Any]]) -> list[Run]:
                     values = {**spec.fixed, **case.params}
                     for f, v in zip(spec.factors, combo):
                         columns[f.name] = v
-                        values.update({t: v for t in f.targets})
+                        skip = (missing or {}).get(case.label, set())
+                        values.update({t: v for t in f.targets if t not in skip})
                     columns.update(point)
                     values.update(point)
                     if seed is not None:
