@@ -42,6 +42,7 @@ class Summary:
     seconds: float
     interrupted: bool = False
     dashboard: str | None = None
+    loop_seconds: float = 0.0      # from the first run submitted to the last one stored
 
 
 def _task(run: Run) -> dict[str, Any]:
@@ -114,6 +115,7 @@ def run_sweep(spec: Spec | str | Path, out: str | Path, workers: int | None = No
     done = failed = 0
     interrupted = False
     link = None
+    loop_start = loop_end = 0.0
     bar.message(f"abs-cosim sweep {spec.name}: {len(plan.runs)} runs, {skipped} already in {out}, "
                 f"{len(todo)} to do")
     try:
@@ -126,6 +128,7 @@ def run_sweep(spec: Spec | str | Path, out: str | Path, workers: int | None = No
                     on_start(client)
                 context = client.scatter(plan.context(), broadcast=True, hash=False)
                 bar.restart_clock()
+                loop_start = time.perf_counter()
                 by_id = {r.run_id: r for r in todo}
                 for run, result, error in run_all(client, run_task, (_task(r) for r in todo), (context,),
                                                   key=lambda t: t["run_id"]):
@@ -142,11 +145,13 @@ def run_sweep(spec: Spec | str | Path, out: str | Path, workers: int | None = No
         interrupted = True
     finally:
         store.flush()
+        loop_end = time.perf_counter()
         bar.close()
         summary = {"done_now": done, "failed_now": failed, "skipped": skipped, "interrupted": interrupted,
                    "seconds": round(time.perf_counter() - started, 3)}
         _write_meta(out, spec, plan, summary)
-    result = Summary(out, len(plan.runs), skipped, done, failed, time.perf_counter() - started, interrupted, link)
+    result = Summary(out, len(plan.runs), skipped, done, failed, time.perf_counter() - started, interrupted, link,
+                     loop_end - loop_start if loop_start else 0.0)
     if interrupted:
         raise SweepInterrupted(result)
     return result

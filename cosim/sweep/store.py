@@ -83,9 +83,10 @@ def read(out: str | Path, what: str = RUNS):
 
 
 class Store:
-    """Buffers rows and writes a part every ``rows`` rows or ``seconds`` seconds (and at the end)."""
+    """Buffers rows and writes a part every ``rows`` rows or ``seconds`` seconds (and at the end, and
+    on an interrupt): a killed client loses at most the last few seconds of rows, which a resume redoes."""
 
-    def __init__(self, out: str | Path, schema, rows: int = 500, seconds: float = 2.0):
+    def __init__(self, out: str | Path, schema, rows: int = 500, seconds: float = 5.0):
         self.out = Path(out)
         self.schema = schema
         self.rows, self.seconds = rows, seconds

@@ -66,6 +66,10 @@ def write_summary(out: str | Path) -> list[Path]:
     cases = [c.label for c in spec.cases if any(r["case"] == c.label for r in rows)]
     metrics = [m for m in spec.metrics if any(r.get(m) is not None for r in rows)]
     factors = [f.name for f in spec.factors if len(set(f.values)) > 1]
+    # the spec's order of each factor's values (numbers sorted), those with a finished run
+    levels = {f.name: [v for v in (_order(f.values) if all(isinstance(v, (int, float)) for v in f.values)
+                                   else dict.fromkeys(f.values)) if any(r[f.name] == v for r in rows)]
+              for f in spec.factors}
     written: list[Path] = []
 
     def save(fig, name):
@@ -86,14 +90,17 @@ def write_summary(out: str | Path) -> list[Path]:
         numeric = [f for f in factors if all(isinstance(r[f], (int, float)) for r in rows)]
         x = numeric[-1] if numeric else factors[1]
         y = next(f for f in factors if f != x)
-        xs, ys = _order(r[x] for r in rows), _order(r[y] for r in rows)
+        xs, ys = levels[x], levels[y]
         xlabel, xscale = _label(x)
         for metric in [m for m in MAP_METRICS if m in metrics] or metrics[:1]:
-            fig, axes = plt.subplots(1, len(cases), figsize=(3.2 * len(cases) + 1, 3.4), squeeze=False)
             grids = {c: np.array([[mean(c, {x: xv, y: yv}, metric) for xv in xs] for yv in ys]) for c in cases}
+            grids = {c: g for c, g in grids.items() if np.isfinite(g).any()}     # e.g. no slip error without ABS
+            if not grids:
+                continue
+            fig, axes = plt.subplots(1, len(grids), figsize=(3.2 * len(grids) + 1, 3.4), squeeze=False)
             finite = np.concatenate([g[np.isfinite(g)] for g in grids.values()] + [np.array([])])
             lo, hi = (finite.min(), finite.max()) if finite.size else (0, 1)
-            for ax, case in zip(axes[0], cases):
+            for ax, case in zip(axes[0], grids):
                 im = ax.imshow(grids[case], aspect="auto", origin="lower", vmin=lo, vmax=hi, cmap="viridis")
                 ax.set_xticks(range(len(xs)), [f"{v * xscale:g}" for v in xs], fontsize=7)
                 ax.set_yticks(range(len(ys)), [str(v) for v in ys], fontsize=7)
@@ -117,7 +124,7 @@ def write_summary(out: str | Path) -> list[Path]:
             save(fig, "lines_stopping_distance.png")
     elif len(factors) == 1:
         x = factors[0]
-        xs = _order(r[x] for r in rows)
+        xs = levels[x]
         xlabel, xscale = _label(x)
         numeric = all(isinstance(v, (int, float)) for v in xs)
         for metric in metrics:
