@@ -335,10 +335,11 @@ def cmd_sweep(args) -> int:
         raise UsageError(str(error)) from None
     except KeyboardInterrupt as stop:
         s = getattr(stop, "summary", None)
-        if s is not None:
-            print(f"abs-cosim: interrupted: {s.skipped + s.done} of {s.planned} runs stored in {s.out} "
-                  f"(run the same command again to resume)", file=sys.stderr)
-        raise KeyboardInterrupt from None
+        if s is None:
+            raise
+        print(f"abs-cosim: interrupted: {s.skipped + s.done} of {s.planned} runs stored in {s.out} "
+              f"(run the same command again to resume)", file=sys.stderr)
+        return 130
     print(f"{summary.out}: {summary.planned} runs, {summary.skipped} already stored, {summary.done} done now "
           f"({summary.failed} failed) in {summary.seconds:.1f} s")
     return 1 if summary.failed else 0

@@ -49,7 +49,11 @@ def sigterm_as_interrupt() -> Iterator[None]:
 
 def _kill_local_workers(local) -> None:
     """SIGKILL the worker processes of our own LocalCluster (their runs are lost, their rows not)."""
+    # the scheduler would log the loss of the scattered sweep context as an error: it is intended here
+    for name in ("distributed.scheduler", "distributed.nanny", "distributed.worker", "distributed.core"):
+        logging.getLogger(name).setLevel(logging.CRITICAL)
     for nanny in list(getattr(local, "workers", {}).values()):
+        nanny.auto_restart = False          # a nanny would start a new worker in its place
         pid = getattr(nanny, "pid", None)
         if pid:
             with contextlib.suppress(OSError):
@@ -93,12 +97,17 @@ def cluster(workers: int | None = None, scheduler: str | None = None, dashboard:
             with sigterm_as_interrupt():       # a second SIGTERM while closing changes nothing
                 if interrupted and local is not None:
                     _kill_local_workers(local)
+                # after an interrupt the workers are dead already: do not wait seconds for the
+                # scheduler and the nannies to agree on it (their threads end with this process)
+                wait = 0.5 if interrupted else 10
                 with contextlib.suppress(Exception):
                     if client is not None:
-                        client.close(timeout=5)
+                        client.close(timeout=wait)
                 with contextlib.suppress(Exception):
                     if local is not None:
-                        local.close(timeout=5)
+                        local.close(timeout=wait)
+                if interrupted and local is not None:
+                    local.shutdown_on_close = False     # nor at exit (distributed's atexit waits 10 s)
                 shutil.rmtree(tmp, ignore_errors=True)
 
 
