@@ -24,6 +24,11 @@ import threading
 from typing import Any, Callable, Iterable, Iterator
 
 ENV_SCHEDULER = "DASK_SCHEDULER_ADDRESS"
+#: Dask settings of the local cluster. The statistical profiler samples each worker's stack every
+#: 10 ms and keeps a profile per second for the last 1000 s, and the transfer logs keep 1000 entries:
+#: together they grew a worker by ~3 kB per run over 10,000 short runs (benchmarks/sweep.py), and the
+#: sampling costs CPU in the thread that steps the FMUs. A sweep needs neither.
+LOCAL_CONFIG = {"distributed.worker.profile.enabled": False, "distributed.admin.low-level-log-length": 50}
 
 
 class ClusterError(RuntimeError):
@@ -65,8 +70,10 @@ def cluster(workers: int | None = None, scheduler: str | None = None, dashboard:
             quiet: bool = True) -> Iterator[Any]:
     """A ``distributed.Client``: on ``scheduler`` (or $DASK_SCHEDULER_ADDRESS) if given, else on a
     LocalCluster of ``workers`` processes (default: the number of CPUs) with one thread each."""
+    import dask
     from distributed import Client, LocalCluster
 
+    stack = contextlib.ExitStack()
     address = scheduler or os.environ.get(ENV_SCHEDULER) or None
     level = logging.WARNING if quiet else logging.INFO
     with sigterm_as_interrupt():
@@ -85,6 +92,8 @@ def cluster(workers: int | None = None, scheduler: str | None = None, dashboard:
         client = None
         interrupted = False
         try:
+            # the nannies hand this configuration to every worker they start
+            stack.enter_context(dask.config.set(LOCAL_CONFIG))
             local = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
                                  dashboard_address=":0" if dashboard else None, local_directory=tmp,
                                  silence_logs=level)
@@ -108,6 +117,7 @@ def cluster(workers: int | None = None, scheduler: str | None = None, dashboard:
                         local.close(timeout=wait)
                 if interrupted and local is not None:
                     local.shutdown_on_close = False     # nor at exit (distributed's atexit waits 10 s)
+                stack.close()
                 shutil.rmtree(tmp, ignore_errors=True)
 
 

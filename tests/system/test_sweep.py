@@ -126,6 +126,16 @@ def test_failed_run_is_one_row_with_the_fmu_message(swept):
     assert all(math.isnan(r["stopping_distance"]) for r in failed)
 
 
+def test_summary_draws_lines_and_distributions(swept, capsys):
+    _, out, _, _ = swept
+    assert cli.main(["sweep", "-o", str(out), "--summary"]) == 0
+    names = sorted(p.name for p in (out / "summary").iterdir())
+    # one varied factor (plant.v0): a line per metric; 2 seeds: a histogram per metric
+    assert names == sorted([f"lines_{m}.png" for m in METRICS] + [f"distribution_{m}.png" for m in METRICS])
+    assert all((out / "summary" / n).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for n in names)
+    assert capsys.readouterr().out.count("wrote ") == len(names)
+
+
 def test_resume_into_the_same_folder_runs_nothing_twice(swept):
     spec_path, out, _, before = swept
     again = sweep.run_sweep(spec_path, out, workers=1, progress=False, fmu_dir=FMU_DIR)
