@@ -126,12 +126,15 @@ def run_sweep(spec: Spec | str | Path, out: str | Path, workers: int | None = No
                     bar.message(f"Dask dashboard: {link}")
                 if on_start:
                     on_start(client)
-                context = client.scatter(plan.context(), broadcast=True, hash=False)
+                def scatter():
+                    return (client.scatter(plan.context(), broadcast=True, hash=False),)
+
+                context = scatter()
                 bar.restart_clock()
                 loop_start = time.perf_counter()
                 by_id = {r.run_id: r for r in todo}
-                for run, result, error in run_all(client, run_task, (_task(r) for r in todo), (context,),
-                                                  key=lambda t: t["run_id"]):
+                for run, result, error in run_all(client, run_task, (_task(r) for r in todo), context,
+                                                  key=lambda t: t["run_id"], rescatter=scatter):
                     item = by_id[run["run_id"]]
                     if error is not None:
                         row, series = _lost_row(item, error, spec.metrics), None

@@ -21,6 +21,7 @@ import shutil
 import signal
 import tempfile
 import threading
+import warnings
 from typing import Any, Callable, Iterable, Iterator
 
 ENV_SCHEDULER = "DASK_SCHEDULER_ADDRESS"
@@ -94,6 +95,9 @@ def cluster(workers: int | None = None, scheduler: str | None = None, dashboard:
         try:
             # the nannies hand this configuration to every worker they start
             stack.enter_context(dask.config.set(LOCAL_CONFIG))
+            # without a dashboard the scheduler still serves /health on 8787, or any free port when
+            # that is taken, with a warning: any port is fine here
+            warnings.filterwarnings("ignore", message="Port 8787 is already in use", category=UserWarning)
             local = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
                                  dashboard_address=":0" if dashboard else None, local_directory=tmp,
                                  silence_logs=level)
@@ -128,12 +132,18 @@ def worker_count(client) -> int:
 
 
 def run_all(client, fn: Callable, items: Iterable[Any], args: tuple = (), window: int | None = None,
-            key: Callable[[Any], str] | None = None) -> Iterator[tuple[Any, Any, BaseException | None]]:
+            key: Callable[[Any], str] | None = None, rescatter: Callable[[], tuple] | None = None,
+            ) -> Iterator[tuple[Any, Any, BaseException | None]]:
     """Yield (item, fn(*args, item), None) as the runs finish, or (item, None, error) when the task
     raised (``distributed.KilledWorker`` when it killed its workers); at most ``window`` runs are
     submitted at a time (default: 4 per worker thread, at least 16), so a sweep of a million runs
-    does not put a million tasks on the scheduler. Pending runs are cancelled if the consumer stops."""
+    does not put a million tasks on the scheduler. Pending runs are cancelled if the consumer stops.
+
+    ``args`` may hold scattered data (the sweep's FMUs and settings). If the only worker holding it
+    dies, the runs that needed it are cancelled: then ``rescatter()`` gives new ``args`` and those
+    runs are submitted again (at most 3 times each)."""
     import uuid
+    from concurrent.futures import CancelledError
 
     from distributed import as_completed
 
@@ -142,13 +152,19 @@ def run_all(client, fn: Callable, items: Iterable[Any], args: tuple = (), window
     source = iter(items)
     pending: dict[Any, Any] = {}
     done = as_completed()
+    state = {"args": args, "generation": 0}
+    tries: dict[int, int] = {}
+
+    def send(item, attempt: int = 0) -> None:
+        name = f"abs-cosim-{key(item) if key else id(item)}-{token}" + (f"-{attempt}" if attempt else "")
+        future = client.submit(fn, *state["args"], item, key=name, pure=False)
+        future.generation = state["generation"]
+        pending[future] = item
+        done.add(future)
 
     def submit() -> bool:
         for item in source:
-            name = f"abs-cosim-{key(item) if key else id(item)}-{token}"
-            future = client.submit(fn, *args, item, key=name, pure=False)
-            pending[future] = item
-            done.add(future)
+            send(item)
             return True
         return False
 
@@ -159,13 +175,22 @@ def run_all(client, fn: Callable, items: Iterable[Any], args: tuple = (), window
         for future in done:
             item = pending.pop(future)
             try:
-                yield item, future.result(), None
-            except Exception as error:       # KilledWorker, or an exception inside fn
-                if isinstance(error, (KeyboardInterrupt, SystemExit)):
-                    raise
-                yield item, None, error
-            finally:
-                future.release()
+                result, error = future.result(), None
+            except CancelledError as lost:   # its scattered arguments went with a dead worker
+                result, error = None, lost
+                attempt = tries.get(id(item), 0) + 1
+                if rescatter is not None and attempt <= 3:
+                    tries[id(item)] = attempt
+                    if future.generation == state["generation"]:
+                        state["args"] = rescatter()
+                        state["generation"] += 1
+                    future.release()
+                    send(item, attempt)
+                    continue
+            except Exception as failure:     # KilledWorker, or an exception inside fn
+                result, error = None, failure
+            future.release()
+            yield item, result, error
             submit()
     finally:
         if pending:

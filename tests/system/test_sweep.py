@@ -165,7 +165,10 @@ def test_a_stopped_sweep_resumes_with_the_missing_runs(tmp_path, fmus):
     assert len(ids) == len(set(ids)) == 12
 
 
-def test_a_killed_worker_costs_a_retry_not_a_run(tmp_path, fmus):
+@pytest.mark.parametrize("workers", [2, 1])
+def test_a_killed_worker_costs_a_retry_not_a_run(tmp_path, fmus, workers):
+    """With 2 workers the other one takes the runs; with 1 its nanny starts a new worker, which
+    needs the sweep's FMUs and settings again (they died with the only worker that held them)."""
     spec_path = write(tmp_path, spec_text(stop_time=1.0, seeds=4, bad=False))
     out = tmp_path / "out"
     pids = {}
@@ -179,7 +182,7 @@ def test_a_killed_worker_costs_a_retry_not_a_run(tmp_path, fmus):
             os.kill(victim, signal.SIGKILL)
             pids["killed"] = victim
 
-    summary = sweep.run_sweep(spec_path, out, workers=2, progress=kill_one, fmu_dir=FMU_DIR, on_start=started)
+    summary = sweep.run_sweep(spec_path, out, workers=workers, progress=kill_one, fmu_dir=FMU_DIR, on_start=started)
     assert pids.get("killed")
     rows = sweep.read(out).to_pylist()
     ids = [r["run_id"] for r in rows]
