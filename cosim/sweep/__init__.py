@@ -16,6 +16,7 @@ costs a retry on another worker. Ctrl-C or SIGTERM stops at once, with every fin
 """
 from __future__ import annotations
 
+import collections
 import json
 import time
 from dataclasses import dataclass
@@ -25,6 +26,11 @@ from typing import Any, Callable
 from .plan import Plan, make_plan
 from .spec import Run, Spec, SpecError, load, parse
 from .store import read, stored_ids
+
+#: A Dask task carries several runs when runs are short: about this much work [s], at most MAX_BATCH
+#: runs (the scheduling cost of a task, a few ms, is then a small fraction of it).
+BATCH_SECONDS = 0.5
+MAX_BATCH = 32
 
 __all__ = ["Spec", "SpecError", "Summary", "load", "parse", "make_plan", "run_sweep", "read", "stored_ids",
            "plain_loop"]
@@ -79,7 +85,7 @@ def _write_meta(out: Path, spec: Spec, plan: Plan, summary: dict) -> None:
 def run_sweep(spec: Spec | str | Path, out: str | Path, workers: int | None = None, scheduler: str | None = None,
               progress: bool | Callable[[int, int, str], None] = True, fmu_dir: str | Path | None = None,
               rows_per_part: int = 500, dashboard: bool = True,
-              on_start: Callable[[Any], None] | None = None) -> Summary:
+              on_start: Callable[[Any], None] | None = None, batch: int | None = None) -> Summary:
     """Run every run of ``spec`` not yet stored in ``out``; returns a :class:`Summary`.
 
     Parameters
@@ -91,16 +97,19 @@ def run_sweep(spec: Spec | str | Path, out: str | Path, workers: int | None = No
     progress : a progress bar on stderr (True), silent (False) or ``callable(done, total, label)``.
     fmu_dir : where named systems' FMUs are built (default build/fmus).
     on_start : called with the Dask client once the cluster is up (tests use it to find the workers).
+    batch : runs per Dask task (default: one until 4 runs are timed, then about BATCH_SECONDS of work).
     """
     from .engine import cluster, run_all
     from .progress import Progress
     from .store import Store, schema
-    from .worker import run_task
+    from .worker import run_batch
 
     if not isinstance(spec, Spec):
         spec = load(spec)
     if workers is not None and (not isinstance(workers, int) or isinstance(workers, bool) or workers < 1):
         raise ValueError(f"workers = {workers!r} is not allowed: the number of worker processes must be >= 1")
+    if batch is not None and (not isinstance(batch, int) or isinstance(batch, bool) or batch < 1):
+        raise ValueError(f"batch = {batch!r} is not allowed: runs per task must be >= 1")
     started = time.perf_counter()
     plan = make_plan(spec, fmu_dir)
     out = Path(out)
@@ -133,17 +142,46 @@ def run_sweep(spec: Spec | str | Path, out: str | Path, workers: int | None = No
                 bar.restart_clock()
                 loop_start = time.perf_counter()
                 by_id = {r.run_id: r for r in todo}
-                for run, result, error in run_all(client, run_task, (_task(r) for r in todo), context,
-                                                  key=lambda t: t["run_id"], rescatter=scatter):
-                    item = by_id[run["run_id"]]
-                    if error is not None:
-                        row, series = _lost_row(item, error, spec.metrics), None
-                    else:
-                        row, series = result["row"], result["series"]
-                    store.add(row, series)
-                    done += 1
-                    failed += row["status"] != "ok"
-                    bar.update(f"{item.case} {item.columns}"[:70], failed=row["status"] != "ok")
+                timing = {"runs": 0, "seconds": 0.0}
+                retry: collections.deque = collections.deque()
+
+                def batches():
+                    """Runs in batches of about BATCH_SECONDS of work (one run each until 4 runs
+                    have been timed); the runs of a batch that killed its workers come back one by one."""
+                    i = 0
+                    while True:
+                        if retry:
+                            yield [retry.popleft()]
+                        elif i < len(todo):
+                            size = 1
+                            if batch:
+                                size = batch
+                            elif timing["runs"] >= 4:
+                                mean = timing["seconds"] / timing["runs"]
+                                size = max(1, min(MAX_BATCH, int(BATCH_SECONDS / max(mean, 1e-3))))
+                            yield [_task(r) for r in todo[i:i + size]]
+                            i += size
+                        else:
+                            yield None
+
+                for runs, results, error in run_all(client, run_batch, batches(), context,
+                                                    key=lambda b: b[0]["run_id"], rescatter=scatter):
+                    if error is not None and len(runs) > 1:
+                        retry.extend(runs)            # find the run that kills workers, if one does
+                        continue
+                    for k, run in enumerate(runs):
+                        item = by_id[run["run_id"]]
+                        if error is not None:
+                            row, series = _lost_row(item, error, spec.metrics), None
+                        else:
+                            row, series = results[k]["row"], results[k]["series"]
+                            if row["wall_time"] == row["wall_time"]:
+                                timing["runs"] += 1
+                                timing["seconds"] += row["wall_time"]
+                        store.add(row, series)
+                        done += 1
+                        failed += row["status"] != "ok"
+                        bar.update(f"{item.case} {item.columns}"[:70], failed=row["status"] != "ok")
     except KeyboardInterrupt:
         interrupted = True
     finally:

@@ -135,7 +135,9 @@ def run_all(client, fn: Callable, items: Iterable[Any], args: tuple = (), window
             key: Callable[[Any], str] | None = None, rescatter: Callable[[], tuple] | None = None,
             ) -> Iterator[tuple[Any, Any, BaseException | None]]:
     """Yield (item, fn(*args, item), None) as the runs finish, or (item, None, error) when the task
-    raised (``distributed.KilledWorker`` when it killed its workers); at most ``window`` runs are
+    raised (``distributed.KilledWorker`` when it killed its workers). ``items`` may yield None for
+    "nothing now": it is asked again after the next result, and the loop ends when nothing is
+    running. At most ``window`` runs are
     submitted at a time (default: 4 per worker thread, at least 16), so a sweep of a million runs
     does not put a million tasks on the scheduler. Pending runs are cancelled if the consumer stops.
 
@@ -164,6 +166,8 @@ def run_all(client, fn: Callable, items: Iterable[Any], args: tuple = (), window
 
     def submit() -> bool:
         for item in source:
+            if item is None:          # nothing to submit now (a source may yield more later)
+                return False
             send(item)
             return True
         return False

@@ -162,3 +162,8 @@ def run_task(context: dict[str, Any], run: dict[str, Any]) -> dict[str, Any]:
     STATS["runs"] += 1
     row["wall_time"] = time.perf_counter() - start
     return {"row": row, "series": series}
+
+
+def run_batch(context: dict[str, Any], runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """:func:`run_task` for each of ``runs`` (one Dask task for several short runs)."""
+    return [run_task(context, run) for run in runs]

@@ -126,6 +126,18 @@ def test_failed_run_is_one_row_with_the_fmu_message(swept):
     assert all(math.isnan(r["stopping_distance"]) for r in failed)
 
 
+def test_runs_batched_into_tasks_give_the_same_rows(swept, tmp_path):
+    spec_path, out, _, _ = swept
+    batched = sweep.run_sweep(spec_path, tmp_path / "batched", workers=2, progress=False, fmu_dir=FMU_DIR, batch=5)
+    assert batched.done == 12
+
+    def rows(folder):
+        return {r["run_id"]: {k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()
+                              if k not in ("worker", "wall_time")} for r in sweep.read(folder).to_pylist()}
+
+    assert rows(tmp_path / "batched") == rows(out)
+
+
 def test_summary_draws_lines_and_distributions(swept, capsys):
     _, out, _, _ = swept
     assert cli.main(["sweep", "-o", str(out), "--summary"]) == 0
