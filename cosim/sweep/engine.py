@@ -53,6 +53,19 @@ def sigterm_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
+@contextlib.contextmanager
+def _sigterm_ignored() -> Iterator[None]:
+    """Within the block SIGTERM is ignored (main thread only); the block is bounded by timeouts."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def _kill_local_workers(local) -> None:
     """SIGKILL the worker processes of our own LocalCluster (their runs are lost, their rows not)."""
     # the scheduler would log the loss of the scattered sweep context as an error: it is intended here
@@ -107,7 +120,7 @@ def cluster(workers: int | None = None, scheduler: str | None = None, dashboard:
             interrupted = True
             raise
         finally:
-            with sigterm_as_interrupt():       # a second SIGTERM while closing changes nothing
+            with _sigterm_ignored():           # a second SIGTERM must not cut the cleanup short
                 if interrupted and local is not None:
                     _kill_local_workers(local)
                 # after an interrupt the workers are dead already: do not wait seconds for the

@@ -346,3 +346,12 @@ def test_sigterm_leaves_no_report_workers(tmp_path, fmus):
     code, err, children, alive, _ = _sigterm_when(cmd, lambda e: "report [" in e, ROOT, tmp_path / "stderr.txt")
     assert code == 130, err
     assert children and not alive, f"{len(alive)} worker processes left running: {[p.pid for p in alive]}"
+
+
+def test_sweep_help_has_examples(capsys):
+    with pytest.raises(SystemExit) as stop:
+        cli.main(["sweep", "--help"])
+    text = capsys.readouterr().out
+    assert stop.value.code == 0
+    assert "examples:" in text and "abs-cosim sweep" in text.split("examples:", 1)[1]
+    assert "--scheduler" in text and "--workers" in text and "--debug" in text
