@@ -8,7 +8,10 @@ standstill, 1 ms, Jacobi), one noise seed each, done
   nothing stored (:func:`cosim.sweep.plain_loop`),
 * by ``run_sweep`` on a LocalCluster of 1 and of 2 worker processes (Parquet written).
 
-Rates are runs/s of the run loop (cluster start-up excluded; it is printed). The sweep machinery's
+Rates are runs/s of the run loop (cluster start-up excluded; it is printed). "Busy" is the share of
+the workers' time spent inside runs: on a loaded machine a run itself gets slower with 2 workers
+(they compete with other jobs for the 2 cores), which the speed-up shows and the busy share does
+not. The sweep machinery's
 per-run overhead (scheduling, transfer, storage) is the 1-worker loop time per run minus the mean
 time a run took inside its worker, as a fraction of that run time; storage alone is timed by
 writing as many rows through the store.
@@ -134,6 +137,9 @@ def main() -> None:
             print(f"  Dask, {workers} worker(s):                                      {rates[workers]:6.2f} runs/s  "
                   f"(loop {summary.loop_seconds:.2f} s; start-up and plan {total - summary.loop_seconds:.2f} s; "
                   f"mean run inside a worker {1e3 * run:.1f} ms)")
+            busy = n * run / (workers * summary.loop_seconds)
+            print(f"    workers busy inside runs {100 * busy:.1f} % of the loop (the rest: scheduling, transfer, "
+                  f"waiting for results to be stored)")
             if workers == 1:
                 per_run = summary.loop_seconds / n
                 overhead = per_run - run
