@@ -4,8 +4,9 @@
 environment variable ``DASK_SCHEDULER_ADDRESS``), else on a ``LocalCluster`` of worker processes with
 one thread each (pythonfmu FMUs share one interpreter per process: two threads of one process must
 not step FMUs at once). The local cluster's folders live in one temporary folder, removed at the
-end, also after a worker was killed. While it is open, SIGTERM is turned into KeyboardInterrupt in
-the main thread, and an interrupt kills the local worker processes at once (a run inside an FMU
+end, also after a worker was killed. While it is open, SIGTERM and Ctrl-C stop the loop over the
+runs (KeyboardInterrupt at its next look, within 0.05 s), and an interrupt kills the local worker
+processes at once (a run inside an FMU
 cannot be interrupted otherwise) before the cluster closes: nothing keeps running, nothing is left.
 
 A worker that dies is replaced by its nanny and the scheduler gives its runs to another worker;
@@ -21,6 +22,7 @@ import shutil
 import signal
 import tempfile
 import threading
+import time
 import warnings
 from typing import Any, Callable, Iterable, Iterator
 
@@ -36,21 +38,42 @@ class ClusterError(RuntimeError):
     """The scheduler could not be reached."""
 
 
+#: Set by SIGTERM or Ctrl-C while a cluster is open; :func:`run_all` stops at its next look (0.05 s).
+_STOP = threading.Event()
+
+
 @contextlib.contextmanager
-def sigterm_as_interrupt() -> Iterator[None]:
-    """Within the block, SIGTERM raises KeyboardInterrupt in the main thread (when it is the main thread)."""
+def stop_on_signals() -> Iterator[None]:
+    """Within the block SIGTERM and SIGINT (Ctrl-C) ask the sweep to stop: :func:`run_all` raises
+    KeyboardInterrupt at its next look, a point where no lock of Dask's is held (an exception raised
+    by the signal handler itself could land inside the client and hang its cleanup). A second signal
+    raises at once. Main thread only; elsewhere the block runs unchanged."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
 
     def handler(signum, frame):
-        raise KeyboardInterrupt(f"signal {signum}")
+        if _STOP.is_set():
+            raise KeyboardInterrupt(f"signal {signum}")
+        _STOP.set()
 
-    previous = signal.signal(signal.SIGTERM, handler)
+    _STOP.clear()
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+    stopped = _STOP.is_set()
+    _STOP.clear()
+    if stopped:                  # a signal that came after the last look
+        raise KeyboardInterrupt("stopped by a signal")
+
+
+def check_stop() -> None:
+    """KeyboardInterrupt if a signal asked the sweep to stop."""
+    if _STOP.is_set():
+        raise KeyboardInterrupt("stopped by a signal")
 
 
 @contextlib.contextmanager
@@ -71,8 +94,12 @@ def _kill_local_workers(local) -> None:
     # the scheduler would log the loss of the scattered sweep context as an error: it is intended here
     for name in ("distributed.scheduler", "distributed.nanny", "distributed.worker", "distributed.core"):
         logging.getLogger(name).setLevel(logging.CRITICAL)
+    from distributed.core import Status
+
     for nanny in list(getattr(local, "workers", {}).values()):
-        nanny.auto_restart = False          # a nanny would start a new worker in its place
+        # a running nanny starts a new worker in place of one that died; one closing does not
+        with contextlib.suppress(Exception):
+            nanny.status = Status.closing_gracefully
         pid = getattr(nanny, "pid", None)
         if pid:
             with contextlib.suppress(OSError):
@@ -90,7 +117,7 @@ def cluster(workers: int | None = None, scheduler: str | None = None, dashboard:
     stack = contextlib.ExitStack()
     address = scheduler or os.environ.get(ENV_SCHEDULER) or None
     level = logging.WARNING if quiet else logging.INFO
-    with sigterm_as_interrupt():
+    with stop_on_signals():
         if address:
             try:
                 client = Client(address, timeout="10s")
@@ -189,7 +216,12 @@ def run_all(client, fn: Callable, items: Iterable[Any], args: tuple = (), window
         for _ in range(window):
             if not submit():
                 break
-        for future in done:
+        while not done.is_empty():
+            check_stop()
+            if not done.has_ready():
+                time.sleep(0.05)
+                continue
+            future = next(done)
             item = pending.pop(future)
             try:
                 result, error = future.result(), None
