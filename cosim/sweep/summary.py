@@ -143,16 +143,22 @@ def write_summary(out: str | Path) -> list[Path]:
             save(fig, f"lines_{metric}.png")
     if len(spec.seeds) > 1:
         for metric in metrics:
-            fig, ax = plt.subplots(figsize=(5, 3.4))
-            for case in cases:
-                vals = [r[metric] for r in rows if r["case"] == case and r[metric] is not None
-                        and math.isfinite(r[metric])]
-                if vals:
-                    ax.hist(vals, bins=min(40, max(5, len(vals) // 10)), alpha=0.5, label=f"{case} ({len(vals)})")
+            values = {case: [r[metric] for r in rows if r["case"] == case and r[metric] is not None
+                             and math.isfinite(r[metric])] for case in cases}
+            values = {c: v for c, v in values.items() if v}
+            if not values:
+                continue
+            fig, axes = plt.subplots(len(values), 1, figsize=(5, 1.2 + 1.1 * len(values)), sharex=True,
+                                     squeeze=False)
+            every = np.concatenate([np.asarray(v) for v in values.values()])
+            count = max(len(v) for v in values.values())
+            edges = np.histogram_bin_edges(every, bins=min(60, max(10, count // 5)))
+            for ax, (case, vals) in zip(axes[:, 0], values.items()):       # one panel per system, shared bins
+                ax.hist(vals, bins=edges, color="black" if case.lower().startswith("locked") else None)
+                ax.set_ylabel(f"{case}\n({len(vals)})", fontsize=7)
+            ax = axes[-1, 0]
             ax.set_xlabel(metric)
-            ax.set_ylabel("runs")
-            ax.set_title(f"over {len(spec.seeds)} seeds", fontsize=9)
-            ax.legend(fontsize=7)
+            axes[0, 0].set_title(f"runs over {len(spec.seeds)} seeds", fontsize=9)
             fig.tight_layout()
             save(fig, f"distribution_{metric}.png")
     if spec.sample:
