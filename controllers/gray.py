@@ -189,18 +189,34 @@ class GrayPrediction:
     Mixed in before the base controller: builds the predictor from the parameters ``n``, ``H`` and
     ``shift_floor``, predicts lambda^(k+H) from the committed samples plus the current one (setting
     the diagnostic ``slip_predicted``), and stores the current slip when the state is committed.
+
+    With ``predict_reference`` true (the paper's introduction: the predictor "estimates" the slip and
+    the reference; its equations forecast only the slip) a second predictor with the same n, H and
+    shift_floor forecasts the reference slip lambda_R^(k+H), and the law uses it wherever it compares
+    the forecast slip with the reference. A constant reference forecasts to itself (a = 0 in (34));
+    the velocity-dependent one rises as the car slows, so its forecast runs ahead of it.
     """
 
     def __init__(self, params=None):
         super().__init__(params)
         p = self.params
         self.predictor = GrayPredictor(p["n"], p["H"], p["shift_floor"])
+        self.reference_predictor = (GrayPredictor(p["n"], p["H"], p["shift_floor"])
+                                    if p["predict_reference"] else None)
 
     def _predict(self, slip: float) -> float:
         predicted = self.predictor.predict(slip)
         self.slip_predicted = predicted
         return predicted
 
+    def _predict_reference(self, slip_ref: float) -> float:
+        """The reference the forecast slip is compared with: lambda_R, or its forecast (predict_reference)."""
+        if self.reference_predictor is None:
+            return slip_ref
+        return self.reference_predictor.predict(slip_ref)
+
     def _advance(self) -> None:
         super()._advance()
         self.predictor.push(self._inputs[0])
+        if self.reference_predictor is not None:
+            self.reference_predictor.push(self._inputs[1])

@@ -20,7 +20,8 @@ from typing import Any, Mapping
 from plant.friction import ROAD_CONDITIONS
 from plant.parameters import CHOSEN, PAPER, PARAMETERS_BY_NAME, Parameter, resolve
 
-__all__ = ["COMMON", "GRAY", "PID", "SMC", "NOMINAL", "PID_PARAMETERS", "GPID_PARAMETERS",
+__all__ = ["COMMON", "GRAY", "PID", "SMC", "NOMINAL", "SMC_READINGS", "GRAY_READINGS", "PID_PARAMETERS",
+           "GPID_PARAMETERS",
            "SMC_PARAMETERS", "GSMC_PARAMETERS", "CONTROLLER_PARAMETERS", "REFERENCE_PARAMETERS",
            "table", "defaults", "resolve", "V_MIN", "FORCE_ERROR_BOUND"]
 
@@ -85,6 +86,24 @@ SMC: tuple[Parameter, ...] = (
        low=0.0, low_inclusive=True),
 )
 
+#: Readings of the sliding-mode law that the paper leaves open (a block of its own: the design values
+#: above are the paper's).
+SMC_READINGS: tuple[Parameter, ...] = (
+    _p("equivalent_torque", "exact", "", CHOSEN + ": the paper writes (19) explicitly in an estimate of Ft, "
+       "which (5) makes depend on the brake torque itself",
+       "exact: (19) solved with Fn at the equivalent torque itself; explicit: (19) evaluated with the "
+       "estimate of Ft at the previous sample's brake torque (controllers.smc)",
+       choices=("exact", "explicit")),
+)
+
+#: Readings of the gray predictor that the paper leaves open.
+GRAY_READINGS: tuple[Parameter, ...] = (
+    _p("predict_reference", False, "", CHOSEN + ": the paper's introduction says the predictor estimates the "
+       "slip and the reference; its equations (39)-(40) forecast only the slip",
+       "forecast the reference slip H samples ahead with its own GM(1,1) predictor (same n, H, shift_floor) "
+       "and use it in place of the reference in the forecast error"),
+)
+
 
 def _nominal(name: str) -> Parameter:
     """The plant's parameter ``name``, re-described as a parameter of the controller's nominal model."""
@@ -111,9 +130,10 @@ def _table(*groups: tuple[Parameter, ...]) -> dict[str, Parameter]:
 
 
 PID_PARAMETERS: dict[str, Parameter] = _table(COMMON, PID)
-GPID_PARAMETERS: dict[str, Parameter] = _table(COMMON, PID, GRAY)
-SMC_PARAMETERS: dict[str, Parameter] = _table(COMMON, SMC, NOMINAL)
-GSMC_PARAMETERS: dict[str, Parameter] = _table(COMMON, SMC, GRAY, NOMINAL)
+# the readings last: the variables declared before them keep their value references
+GPID_PARAMETERS: dict[str, Parameter] = _table(COMMON, PID, GRAY, GRAY_READINGS)
+SMC_PARAMETERS: dict[str, Parameter] = _table(COMMON, SMC, NOMINAL, SMC_READINGS)
+GSMC_PARAMETERS: dict[str, Parameter] = _table(COMMON, SMC, GRAY, NOMINAL, SMC_READINGS, GRAY_READINGS)
 
 #: Controller name -> its parameter table.
 CONTROLLER_PARAMETERS: dict[str, dict[str, Parameter]] = {

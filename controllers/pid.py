@@ -1,7 +1,8 @@
 """PID and gray PID (GPID) wheel-slip controllers (paper, section V-A; docs/MODEL.md, "Controllers").
 
 Discrete law, sample k, sample time Ts, on the error e_k = slip_ref_k - y_k (y = the measured slip
-for PID, the gray prediction lambda^(k+H) of (39) for GPID):
+for PID, the gray prediction lambda^(k+H) of (39) for GPID; a GPID with ``predict_reference`` uses the
+reference's own forecast lambda_R^(k+H) for slip_ref_k, see :class:`controllers.gray.GrayPrediction`):
 
     P_k = Kp e_k
     I_k = I_{k-1} + Ki Ts e_k                                  backward Euler, I_{-1} = 0
@@ -9,7 +10,8 @@ for PID, the gray prediction lambda^(k+H) of (39) for GPID):
     v_k = P_k + I_k + D_k,     u_k = min(max(v_k, 0), brake_torque_max)
 
 with e_{-1} = e_0 and D_{-1} = 0, so the first sample has no derivative kick (D_0 = 0). Tf = 0 gives
-the plain backward difference D_k = Kd (e_k - e_{k-1}) / Ts.
+the plain backward difference D_k = Kd (e_k - e_{k-1}) / Ts: the paper's law read literally (it
+gives no filter), one of the readings the report compares.
 
 Why a derivative filter, default Tf = 0.01 s (the Simulink PID block's default filter coefficient
 N = 100, Tf = 1/N; the paper gives none): near the operating point the sampled slip responds to the
@@ -71,8 +73,12 @@ class PID(Controller):
         self.slip_predicted = slip
         return slip
 
+    def _reference(self, slip_ref: float) -> float:
+        """The reference the controlled variable is compared with (GPID: optionally its forecast)."""
+        return slip_ref
+
     def _law(self, slip, slip_ref, omega1, omega2, vehicle_speed, active):
-        e = slip_ref - self._controlled(slip)
+        e = self._reference(slip_ref) - self._controlled(slip)
         if not active:
             self._next = (self.integral, self._e_prev, self._d_prev)
             return None
@@ -97,7 +103,8 @@ class GrayPID(GrayPrediction, PID):
     Parameters
     ----------
     params : mapping, optional
-        See :data:`controllers.parameters.GPID_PARAMETERS`: the PID's plus n, H, shift_floor.
+        See :data:`controllers.parameters.GPID_PARAMETERS`: the PID's plus n, H, shift_floor,
+        predict_reference (e = lambda_R^(k+H) - lambda^(k+H) when on).
     """
 
     name = "gpid"
@@ -105,3 +112,6 @@ class GrayPID(GrayPrediction, PID):
 
     def _controlled(self, slip: float) -> float:
         return self._predict(slip)
+
+    def _reference(self, slip_ref: float) -> float:
+        return self._predict_reference(slip_ref)

@@ -1,8 +1,9 @@
 """Sliding-mode (SMC) and gray sliding-mode (GSMC) wheel-slip controllers, paper sections III-IV.
 
 Sliding variable: SMC s = lambda - lambda_R (9); GSMC s = e + e_p (40) with e = lambda - lambda_R
-and e_p = lambda_p - lambda_R, lambda_p the GM(1,1) prediction lambda^(k+H) (39) (the sign of e_p is
-taken so that both terms measure the same error; the paper's text writes lambda_R - lambda_p, which
+and e_p = lambda_p - lambda_R, lambda_p the GM(1,1) prediction lambda^(k+H) (39) (with
+``predict_reference`` on, e_p = lambda_p - lambda_Rp, lambda_Rp the reference forecast the same way;
+see :mod:`controllers.gray`) (the sign of e_p is taken so that both terms measure the same error; the paper's text writes lambda_R - lambda_p, which
 would cancel e at steady state and leave no sliding variable).
 
 Brake torque (22) with the boundary layer of section III:
@@ -23,6 +24,14 @@ Brake torque (22) with the boundary layer of section III:
   On the nominal model this torque makes dlambda/dt of (16) exactly zero. (With Fn depending on TB,
   dlambda/dt = r1 (1 - A c) (TB - TB_eq) / (w2 r2 J1): the reaching rate of the switching term is
   the paper's times 1 - A c, about 0.82 at lambda = 0.2.)
+
+  The other reading, ``equivalent_torque = "explicit"``: (19) as the paper writes it, explicit in
+  the estimate F^t, with F^n of (5) taken at the brake torque of the previous sample TB_prev (the
+  controller's own last output; 0 before the first):
+
+      TB_eq = A c (N0 + TB_prev) - d1 w1 - M10 + k (d2 w2 + M20).
+
+  It differs from the exact solution by A c (TB_prev - TB_eq) / (1 - A c) and needs no 1 - A c > 0.
 * **Switching torque (24) with (26) taken with equality.** TB_h = (w2 r2 J1 / r1)(F + eta),
   F = r1 (w2 r1 J2 + w1 r2 J1) / (w2^2 r2 J1 J2) |Ft - F^t|max, evaluated in the equal form
   TB_h = (A |Ft - F^t|max) + w2 r2 J1 eta / r1, which divides by w2 only through k.
@@ -93,11 +102,12 @@ class NominalModel:
         return self._mu(lam, vehicle_speed)
 
     def torques(self, slip: float, omega1: float, omega2: float, vehicle_speed: float, eta: float,
-                force_error_bound: float) -> tuple[float, float] | None:
+                force_error_bound: float, previous_torque: float | None = None) -> tuple[float, float] | None:
         """(TB_eq of (19), TB_h of (24)-(26)) [N.m], or None where the law is undefined.
 
-        TB_eq solves (19) with F^t = mu^ F^n, F^n from (5) at TB = TB_eq (module docstring);
-        TB_h = A |Ft - F^t|max + w2 r2 J1 eta / r1. None if omega2 <= 0 or 1 - A c <= 0.
+        TB_eq solves (19) with F^t = mu^ F^n, F^n from (5) at TB = TB_eq (module docstring); with
+        ``previous_torque`` given, (19) is evaluated explicitly with F^n at that torque instead.
+        TB_h = A |Ft - F^t|max + w2 r2 J1 eta / r1. None if omega2 <= 0 or (exact form) 1 - A c <= 0.
         """
         if not omega2 > 0.0:
             return None
@@ -108,21 +118,24 @@ class NominalModel:
         c = mu / den_n                                          # dF^t/dTB
         k = omega1 * self._j12 / omega2
         a = self.r1 + k * self.r2
-        den = 1.0 - a * c
-        if not den > 0.0:
-            return None
         d1w1_m10 = self.d1 * omega1 + self.M10
-        num = a * c * (d1w1_m10 + self.Mg) - d1w1_m10 + k * (self.d2 * omega2 + self.M20)
-        teq = num / den
+        if previous_torque is None:
+            den = 1.0 - a * c
+            if not den > 0.0:
+                return None
+            num = a * c * (d1w1_m10 + self.Mg) - d1w1_m10 + k * (self.d2 * omega2 + self.M20)
+            teq = num / den
+        else:
+            teq = a * c * (d1w1_m10 + self.Mg + previous_torque) - d1w1_m10 + k * (self.d2 * omega2 + self.M20)
         th = a * force_error_bound + self._h_gain * omega2 * eta
         if not (math.isfinite(teq) and math.isfinite(th)):
             return None
         return teq, th
 
-    def equivalent_torque(self, slip: float, omega1: float, omega2: float, vehicle_speed: float = 0.0
-                          ) -> float | None:
+    def equivalent_torque(self, slip: float, omega1: float, omega2: float, vehicle_speed: float = 0.0,
+                          previous_torque: float | None = None) -> float | None:
         """TB_eq of (19) [N.m] (unclamped), or None where undefined (see :meth:`torques`)."""
-        result = self.torques(slip, omega1, omega2, vehicle_speed, 0.0, 0.0)
+        result = self.torques(slip, omega1, omega2, vehicle_speed, 0.0, 0.0, previous_torque)
         return None if result is None else result[0]
 
     def friction_force(self, slip: float, omega1: float, brake_torque: float, vehicle_speed: float = 0.0
@@ -140,7 +153,7 @@ class SMC(Controller):
     ----------
     params : mapping, optional
         See :data:`controllers.parameters.SMC_PARAMETERS`: Ts, brake_torque_max, v_min, eta, delta,
-        force_error_bound and the nominal model (defaults: the plant's).
+        force_error_bound, the nominal model (defaults: the plant's) and equivalent_torque.
     """
 
     name = "smc"
@@ -151,6 +164,9 @@ class SMC(Controller):
         p = self.params
         self.eta, self.delta, self.force_error_bound = p["eta"], p["delta"], p["force_error_bound"]
         self.model = NominalModel(p)
+        self.explicit = p["equivalent_torque"] == "explicit"
+        #: the brake torque output at the previous sample (the explicit form of (19)); 0 before the first
+        self.previous_torque = 0.0
 
     def _sliding(self, slip: float, slip_ref: float) -> float:
         """The sliding variable (9); sets ``slip_predicted`` (here: the slip)."""
@@ -162,7 +178,8 @@ class SMC(Controller):
         self.sliding_variable = s
         if not active:
             return None
-        torques = self.model.torques(slip, omega1, omega2, vehicle_speed, self.eta, self.force_error_bound)
+        torques = self.model.torques(slip, omega1, omega2, vehicle_speed, self.eta, self.force_error_bound,
+                                     self.previous_torque if self.explicit else None)
         if torques is None:
             return None
         teq, th = torques
@@ -174,7 +191,8 @@ class SMC(Controller):
         return teq - th * switch
 
     def _advance(self) -> None:
-        pass                                  # stateless apart from the low-speed switch
+        # the state: the low-speed switch, and the last output for the explicit (19)
+        self.previous_torque = self.brake_torque
 
 
 class GraySMC(GrayPrediction, SMC):
@@ -183,11 +201,12 @@ class GraySMC(GrayPrediction, SMC):
     Parameters
     ----------
     params : mapping, optional
-        See :data:`controllers.parameters.GSMC_PARAMETERS`: the SMC's plus n, H, shift_floor.
+        See :data:`controllers.parameters.GSMC_PARAMETERS`: the SMC's plus n, H, shift_floor,
+        predict_reference.
     """
 
     name = "gsmc"
     PARAMETERS = GSMC_PARAMETERS
 
     def _sliding(self, slip: float, slip_ref: float) -> float:
-        return (slip - slip_ref) + (self._predict(slip) - slip_ref)
+        return (slip - slip_ref) + (self._predict(slip) - self._predict_reference(slip_ref))

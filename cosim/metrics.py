@@ -11,6 +11,10 @@ Every metric reads the true slip ``plant.slip`` (not the noisy measurement) and 
   ``SETTLING_BAND`` until the ABS switches off (NaN if it never settles);
 * brake-torque total variation: sum of |TB_k+1 - TB_k| [N.m] over the run - the chattering measure -
   and the same per second of braking [N.m/s].
+
+:func:`speed_reached` gives the time and distance at which the car first reaches a stated speed
+(:data:`LOW_SPEED`): a stopping time and distance that the standstill regularisation of the rig model
+cannot touch (the rig's slip and friction fade out only below its v_eps, 1 m/s by default).
 """
 from __future__ import annotations
 
@@ -51,6 +55,23 @@ COLUMNS = {
     "torque_variation_rate": ("total variation per second", "N.m/s", "{:.1f}"),
     "abs_active_time": ("ABS active", "s", "{:.3f}"),
 }
+
+
+#: The stated low speed of :func:`speed_reached` [m/s]: the default v_eps of the rig model, below which
+#: its slip and friction fade out (a numerical regularisation of the standstill, not rig physics), so
+#: that the time and distance to this speed do not depend on the regularisation (for v_eps <= 1 m/s).
+LOW_SPEED = 1.0
+
+
+def speed_reached(data: np.ndarray, speed: float = LOW_SPEED) -> tuple[float, float]:
+    """(time [s] from the first row, distance [m]) at the first row where ``plant.vehicle_speed`` <=
+    ``speed``, within the run (up to :func:`stop_row`); (NaN, NaN) if the car never gets that slow."""
+    end = stop_row(data)
+    below = np.flatnonzero(data["plant.vehicle_speed"][: end + 1] <= speed)
+    if len(below) == 0:
+        return math.nan, math.nan
+    k = int(below[0])
+    return float(data["time"][k] - data["time"][0]), float(data["plant.distance"][k])
 
 
 def stop_row(data: np.ndarray) -> int:

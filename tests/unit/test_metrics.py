@@ -125,3 +125,26 @@ def test_table_lists_every_metric_per_run():
     assert lines[1].startswith("stopping distance [m]") and lines[1].split()[-2:] == ["12.000", "12.000"]
     settling = next(line for line in lines if line.startswith("settling time"))
     assert settling.split()[-2:] == ["0.625", "0.500"]
+
+
+def _with_speed(data, speed):
+    out = np.zeros(len(data), dtype=data.dtype.descr + [("plant.vehicle_speed", np.float64)])
+    for name in data.dtype.names:
+        out[name] = data[name]
+    out["plant.vehicle_speed"] = speed
+    return out
+
+
+def test_speed_reached_is_the_first_row_at_or_below_the_speed():
+    # speeds 5, 4, ..., the first row <= 1 m/s is row 4 (speed exactly 1): t = 4 h, distance 4 * 1.5
+    data = _with_speed(BASE, [5.0, 4.0, 3.0, 2.0, 1.0, 0.5, 0.2, 0.1, 0.0, 0.0, 0.0])
+    assert metrics.LOW_SPEED == 1.0
+    assert metrics.speed_reached(data) == (4 * H, 4 * 1.5)
+    assert metrics.speed_reached(data, 2.5) == (3 * H, 3 * 1.5)
+
+
+def test_speed_reached_looks_only_up_to_the_stop():
+    # the car stops at row 8 (BASE) still above 0.05 m/s: never reached within the run
+    data = _with_speed(BASE, [5.0, 4.0, 3.0, 2.0, 1.0, 0.5, 0.2, 0.1, 0.08, 0.0, 0.0])
+    t, d = metrics.speed_reached(data, 0.05)
+    assert math.isnan(t) and math.isnan(d)

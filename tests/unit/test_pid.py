@@ -189,3 +189,31 @@ def test_non_finite_input_named(cls, index, name, bad):
     inputs[index] = bad
     with pytest.raises(ValueError, match=rf"^{name} = "):
         cls().evaluate(*inputs)
+
+
+def test_gpid_forecasts_the_reference_when_asked():
+    """predict_reference: GPID = PID on lambda_p with the reference replaced by its own forecast
+    lambda_Rp; a PID fed both forecasts by independent GrayPredictors gives the same torque."""
+    gpid, pid = GrayPID({"predict_reference": True}), PID()
+    slip_gray, ref_gray = GrayPredictor(5, 10, 1.0), GrayPredictor(5, 10, 1.0)
+    slips = [0.0, 0.02, 0.05, 0.09, 0.12, 0.15, 0.17, 0.18, 0.19, 0.2, 0.205, 0.2]
+    for k, slip in enumerate(slips):
+        ref = 0.15 + 0.004 * k
+        lp, lrp = slip_gray.predict(slip), ref_gray.predict(ref)
+        u = gpid.evaluate(slip, ref, 50.0, 60.0, 15.0)
+        gpid.commit()
+        assert u == pid.evaluate(lp, lrp, 50.0, 60.0, 15.0)
+        pid.commit()
+        slip_gray.push(slip)
+        ref_gray.push(ref)
+
+
+def test_constant_reference_forecasts_to_itself():
+    """A constant window fits a = 0 in (34): the forecast reference is the reference, so with a constant
+    reference predict_reference changes the GPID's torque by rounding at most."""
+    on, off = GrayPID({"predict_reference": True}), GrayPID()
+    for slip in [0.0, 0.05, 0.1, 0.15, 0.18, 0.2, 0.21, 0.19, 0.2]:
+        a, b = on.evaluate(slip, 0.2, 50.0, 60.0, 15.0), off.evaluate(slip, 0.2, 50.0, 60.0, 15.0)
+        assert a == pytest.approx(b, rel=1e-9, abs=1e-9)
+        on.commit()
+        off.commit()

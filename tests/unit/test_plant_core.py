@@ -292,3 +292,34 @@ def test_out_of_range_brake_torque_is_clamped():
             b.step(good, TS)
         assert a.outputs() == b.outputs()
         assert a.brake_torque_applied == good
+
+
+# -- the brake actuator lag -----------------------------------------------------------------------------
+
+def test_brake_lag_step_response_is_rk4_of_the_first_order_lag():
+    """dM1/dt = c31 (TB - M1) is linear and decoupled from the wheels: one RK4 substep of length h maps
+    M1 - TB to (M1 - TB) R(-c31 h), R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24. After each step the applied
+    torque must be TB (1 - prod R(-c31 h_i)^n_i) with the step's own substep count n_i (Rig.last_substeps),
+    i.e. 1 - exp(-t / tau) discretised exactly as implemented; and within RK4's error of 1 - exp(-c31 t)."""
+    rig = Rig({"brake_lag": True})
+    tb, c31 = 4.0, rig.c31
+    assert rig.params["brake_lag"] and c31 == 20.37        # the manual's bandwidth, tau = 49 ms
+    remaining = 1.0
+    for k in range(1, 301):
+        rig.advance(tb, TS)
+        n = rig.last_substeps
+        z = -c31 * TS / n
+        remaining *= (1.0 + z + z * z / 2.0 + z ** 3 / 6.0 + z ** 4 / 24.0) ** n
+        assert rig.applied_torque == pytest.approx(tb * (1.0 - remaining), rel=1e-12, abs=1e-13)
+        # against the continuous response: R(-z) - e^-z < z^5/120 (the alternating Taylor tail), so with
+        # z = c31 Ts (one substep; more substeps only shrink it) |R^k - e^(-kz)| <= e^(-kz) expm1(k d),
+        # d = e^z z^5 / 120 (about 3e-11: at most 2.2e-9 N.m at k = 49)
+        z = c31 * TS
+        bound = tb * math.exp(-k * z) * math.expm1(k * math.exp(z) * z ** 5 / 120.0)
+        assert abs(rig.applied_torque - tb * (1.0 - math.exp(-c31 * k * TS))) <= bound
+
+
+def test_without_lag_the_command_acts_at_once():
+    rig = Rig()
+    rig.advance(4.0, TS)
+    assert rig.applied_torque == 4.0 and rig.state[5] == 0.0

@@ -234,3 +234,85 @@ def test_low_speed_switch_shared():
     assert ctrl.evaluate(0.2, 0.2, 15.0, 19.0, 1.9) == 9.03 and ctrl.abs_active is False
     ctrl.commit()
     assert ctrl.evaluate(0.2, 0.2, 120.0, 150.0, 15.0) == 9.03 and ctrl.abs_active is False
+
+
+# -- the explicit reading of (19) -------------------------------------------------------------------
+
+def explicit_eq19_by_hand(rig, slip, w1, w2, tb_prev):
+    """(19) written as the paper writes it, with F^t = mu F^n of (4)-(5) at the previous torque tb_prev:
+    TB_eq = (F^t r1 - d1 w1 - M10) + (w1 J1 / (w2 J2)) (F^t r2 + d2 w2 + M20)."""
+    mu = rig.friction.mu(slip, w2 * rig.r2)
+    phi = math.radians(rig.params["phi"])
+    fn = (rig.d1 * w1 + rig.M10 + tb_prev + rig.Mg) / (rig.L * (math.sin(phi) - mu * math.cos(phi)))
+    ft = mu * fn
+    k = w1 * rig.J1 / (w2 * rig.J2)
+    return (ft * rig.r1 - rig.d1 * w1 - rig.M10) + k * (ft * rig.r2 + rig.d2 * w2 + rig.M20)
+
+
+@pytest.mark.parametrize("slip, speed", list(itertools.product(SLIPS, SPEEDS)))
+@pytest.mark.parametrize("tb_prev", [0.0, 2.5, 9.03])
+def test_explicit_equivalent_torque_is_eq19_by_hand(slip, speed, tb_prev):
+    rig = Rig()
+    w1, w2 = wheel_speeds(rig, slip, speed)
+    smc = SMC({"equivalent_torque": "explicit"})
+    got = smc.model.equivalent_torque(slip, w1, w2, speed, previous_torque=tb_prev)
+    assert got == pytest.approx(explicit_eq19_by_hand(rig, slip, w1, w2, tb_prev), rel=1e-12, abs=1e-12)
+
+
+@pytest.mark.parametrize("slip", SLIPS)
+def test_explicit_form_at_the_exact_torque_is_the_exact_torque(slip):
+    """The exact TB_eq is the fixed point of the explicit form: fed back as the previous torque it returns
+    itself (to rounding)."""
+    rig = Rig()
+    w1, w2 = wheel_speeds(rig, slip, 15.0)
+    model = SMC().model
+    exact = model.equivalent_torque(slip, w1, w2, 15.0)
+    assert model.equivalent_torque(slip, w1, w2, 15.0, previous_torque=exact) == pytest.approx(exact, rel=1e-12)
+
+
+def test_explicit_smc_uses_its_previous_output():
+    """The controller's explicit law: TB = TB_eq(previous output) - TB_h s / (|s| + delta); the previous
+    output is 0 before the first commit and the committed torque after it; evaluate does not move it."""
+    rig = Rig()
+    smc = SMC({"equivalent_torque": "explicit"})
+    slip, speed = 0.15, 15.0
+    w1, w2 = wheel_speeds(rig, slip, speed)
+    s = slip - 0.2
+    previous = 0.0
+    for _ in range(3):
+        teq, th = smc.model.torques(slip, w1, w2, speed, smc.eta, smc.force_error_bound, previous)
+        expected = min(max(teq - th * s / (abs(s) + smc.delta), 0.0), smc.brake_torque_max)
+        assert smc.evaluate(slip, 0.2, w1, w2, speed) == pytest.approx(expected, rel=1e-12)
+        assert smc.evaluate(slip, 0.2, w1, w2, speed) == pytest.approx(expected, rel=1e-12)   # no state change
+        smc.commit()
+        assert smc.previous_torque == smc.brake_torque
+        previous = smc.brake_torque
+    # the exact default does not read the previous torque
+    exact = SMC()
+    assert exact.params["equivalent_torque"] == "exact"
+    teq, th = exact.model.torques(slip, w1, w2, speed, exact.eta, exact.force_error_bound)
+    assert exact.evaluate(slip, 0.2, w1, w2, speed) == pytest.approx(teq - th * s / (abs(s) + exact.delta),
+                                                                      rel=1e-12)
+
+
+def test_equivalent_torque_reading_checked():
+    with pytest.raises(ValueError, match="equivalent_torque.*'exact', 'explicit'"):
+        SMC({"equivalent_torque": "implicit"})
+
+
+def test_gsmc_forecasts_the_reference_when_asked():
+    """predict_reference: s = (lambda - lambda_R) + (lambda_p - lambda_Rp), lambda_Rp from an independent
+    GrayPredictor fed the reference samples; off (the default), the reference itself."""
+    rig = Rig()
+    gsmc = GraySMC({"predict_reference": True})
+    slip_gray, ref_gray = GrayPredictor(5, 10, 1.0), GrayPredictor(5, 10, 1.0)
+    for k, slip in enumerate((0.02, 0.05, 0.09, 0.12, 0.15, 0.17, 0.18, 0.19)):
+        ref = 0.15 + 0.005 * k                  # a rising reference, as lambda*(V) while the car slows
+        w1, w2 = wheel_speeds(rig, slip, 15.0)
+        gsmc.evaluate(slip, ref, w1, w2, 15.0)
+        s = (slip - ref) + (slip_gray.predict(slip) - ref_gray.predict(ref))
+        assert gsmc.sliding_variable == pytest.approx(s, abs=1e-15)
+        gsmc.commit()
+        slip_gray.push(slip)
+        ref_gray.push(ref)
+    assert GraySMC().reference_predictor is None
