@@ -34,8 +34,9 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 from .analysis import (Claim, cell, claims, control_experiment, evidence, fmt_stats, grid_array, noise_fit,
-                       recommend, stats)
-from .config import GRID_H, GRID_N, QUICK_GRID_H, QUICK_GRID_N, ROADS, columns, sigma
+                       recommend, robustness, stats, v_eps_evidence)
+from .config import (GRID_H, GRID_N, QUICK_GRID_H, QUICK_GRID_N, QUICK_ROBUST_SEEDS, ROADS, ROBUST_SEEDS, columns,
+                     sigma)
 from .experiment import (Job, Outcome, Runs, Settings, best_cell_jobs, extra_metrics, make_jobs, prefix,
                          prepare_systems, run_metrics)
 from .figures import FIGURES, write_figures
@@ -47,14 +48,15 @@ __all__ = ["main_report", "Claim", "Job", "Outcome", "Runs", "Settings", "Progre
            "SECTIONS", "best_cell_jobs", "cell", "claims", "claims_markdown", "columns", "control_experiment",
            "evidence", "extra_metrics", "fmt_stats", "grid_array", "make_jobs", "metrics_markdown",
            "metrics_section", "noise_fit", "noise_markdown", "pool_map", "prefix", "prepare_systems",
-           "recommend", "render", "run_jobs", "run_metrics", "sigma", "stats", "write_figures",
+           "recommend", "render", "robustness", "v_eps_evidence",
+           "run_jobs", "run_metrics", "sigma", "stats", "write_figures",
            "write_markdown", "write_tables"]
 
 
 def main_report(out_dir: str | Path = "docs/report", seeds: int = 20, quick: bool = False,
                 progress: bool | Callable[[int, int, str], None] = True, jobs: int | None = None,
                 markdown: str | Path | None = None, grid: tuple[Sequence[int], Sequence[int]] | None = None,
-                noise_seeds: int | None = None) -> Path:
+                noise_seeds: int | None = None, robust_seeds: int | None = None) -> Path:
     """Run the report's simulations and write its figures, tables and REPORT.md; returns REPORT.md.
 
     Parameters
@@ -68,6 +70,8 @@ def main_report(out_dir: str | Path = "docs/report", seeds: int = 20, quick: boo
     markdown : path of the Markdown report (default: ``out_dir/../REPORT.md``).
     grid : (H values, n values) instead of the full or quick grid.
     noise_seeds : seeds of each alternative noise reading (default: ``seeds``).
+    robust_seeds : seeds of each reading of the robustness table (default ROBUST_SEEDS, quick
+        QUICK_ROBUST_SEEDS; at most ``seeds``).
     """
     if not isinstance(seeds, int) or seeds < 2:
         raise ValueError(f"seeds = {seeds!r} is not allowed: a spread needs at least 2 noise seeds")
@@ -75,6 +79,8 @@ def main_report(out_dir: str | Path = "docs/report", seeds: int = 20, quick: boo
         raise ValueError(f"jobs = {jobs!r} is not allowed: the number of worker processes must be >= 1")
     if noise_seeds is not None and (not isinstance(noise_seeds, int) or noise_seeds < 1):
         raise ValueError(f"noise_seeds = {noise_seeds!r} is not allowed: at least 1 seed per noise reading")
+    if robust_seeds is not None and (not isinstance(robust_seeds, int) or robust_seeds < 1):
+        raise ValueError(f"robust_seeds = {robust_seeds!r} is not allowed: at least 1 seed per reading")
     if grid is not None:
         bad = [h for h in grid[0] if int(h) < 1] + [n for n in grid[1] if int(n) < 4]
         if bad or not grid[0] or not grid[1]:
@@ -87,7 +93,8 @@ def main_report(out_dir: str | Path = "docs/report", seeds: int = 20, quick: boo
     s = Settings(seeds=seeds, grid_h=tuple(int(h) for h in gh), grid_n=tuple(int(n) for n in gn),
                  grid_seeds=min(seeds, 2 if quick else 10), control_seeds=min(seeds, 2 if quick else seeds),
                  noise_seeds=seeds if noise_seeds is None else noise_seeds, probes=not quick,
-                 algorithm_seeds=min(seeds, 2 if quick else 5))
+                 algorithm_seeds=min(seeds, 2 if quick else ROBUST_SEEDS),
+                 robust_seeds=min(seeds, robust_seeds or (QUICK_ROBUST_SEEDS if quick else ROBUST_SEEDS)))
     workers = max(1, jobs or os.cpu_count() or 1)
     job_list = make_jobs(s)
     total_runs = len(job_list) + len(ROADS) * s.grid_seeds

@@ -10,9 +10,9 @@ import numpy as np
 
 from .. import metrics as _metrics
 from .config import (BAND, CONSISTENT, CONTROLLERS, DISTANCE_TOLERANCE, LABELS, LOCKED, MAIN_READING,
-                     NEAR_REFERENCE, NOISE_READINGS, REFERENCES, ROADS, SYSTEM_NAMES, TRACK_FRACTION,
+                     NEAR_REFERENCE, NOISE_READINGS, READINGS, REFERENCES, ROADS, SYSTEM_NAMES, TRACK_FRACTION,
                      TRANSIENT, V_EPS, VMIN, columns, sigma)
-from .experiment import Runs, Settings, prefix
+from .experiment import Runs, Settings, prefix, with_defaults
 
 def stats(values: Iterable[float]) -> tuple[float, float, int, int]:
     """(mean, std, number of finite values, number of values); std with ddof 1 (0 for one value)."""
@@ -137,6 +137,7 @@ def _distance_claim(runs: Runs, reading: str, ref: str, group: str, members: Seq
         f"within {100 * DISTANCE_TOLERANCE:g} % in {ok}/{len(common)} seeds",
         "holds" if spread <= DISTANCE_TOLERANCE and ok >= CONSISTENT * len(common) else "does not hold",
         {"spread": spread, "per_seed_mean": ps_mean, "per_seed_std": ps_std, "locked": locked,
+         "seeds_ok": ok, "seeds": len(common),
          **{f"mean_{c}": v for c, v in means.items()}}, group)
 
 
@@ -155,7 +156,8 @@ def _tracking_claim(runs: Runs, reading: str, c: str) -> Claim:
         f"largest slip while ABS on {lock:.3f}",
         f"criterion met in {ok}/{n} seeds",
         "holds" if math.isfinite(mean) and mean >= TRACK_FRACTION and ok >= CONSISTENT * n else "does not hold",
-        {"mean": mean, "std": std, "error_p90": p90, "error_p90_std": p90s, "seeds_ok": ok, "max_slip": lock}, c)
+        {"mean": mean, "std": std, "error_p90": p90, "error_p90_std": p90s, "seeds_ok": ok, "seeds": n,
+         "max_slip": lock}, c)
 
 
 def claims(runs: Runs, s: Settings, reading: str = MAIN_READING) -> list[Claim]:
@@ -339,3 +341,92 @@ def evidence(runs: Runs) -> dict[str, float]:
             ev[f"{key}_negative"] = float(np.mean(d["plant.slip_measured"][a] < 0.0)) if a.any() else math.nan
             ev[f"{key}_torque"] = _window(d, a, "controller.brake_torque")
     return ev
+
+
+# -- how robust are the verdicts ----------------------------------------------------------------
+@dataclass
+class Cell:
+    """One claim under one reading: its verdict class ("holds", "opposite", "no") and the seeds."""
+
+    verdict: str
+    seeds_ok: int       # seeds in which the claimed inequality (or criterion) holds
+    seeds: int
+    detail: str = ""    # the measured numbers, in words
+
+    @property
+    def text(self) -> str:
+        return f"{self.verdict} {self.seeds_ok}/{self.seeds}"
+
+
+@dataclass
+class RobustRow:
+    """A claim of the paper across the readings of :data:`config.READINGS`."""
+
+    claim: str
+    reference: str
+    subject: str
+    cells: dict[str, Cell]
+
+    @property
+    def label(self) -> str:
+        who = f" ({LABELS[self.subject]})" if self.claim.startswith("all controllers") else ""
+        return self.claim + who
+
+    def flips(self) -> list[str]:
+        """The readings under which the verdict differs from the default's."""
+        base = self.cells["default"].verdict
+        return [r for r, c in self.cells.items() if c.verdict != base]
+
+
+def _cell(c: Claim) -> Cell:
+    if c.claim.startswith(("stopping distances", "all controllers")):
+        return Cell("holds" if c.holds else "no", int(c.numbers["seeds_ok"]), int(c.numbers["seeds"]), c.result)
+    n = int(c.numbers["seeds"])
+    ok = int(round(c.numbers["frac_holds"] * n))
+    verdict = "holds" if c.holds else ("opposite" if c.verdict.endswith("(the opposite holds)") else "no")
+    return Cell(verdict, ok, n, c.result)
+
+
+def robustness(runs: Runs, s: Settings) -> list[RobustRow]:
+    """Every claim under every reading of :data:`config.READINGS` (the readings' own runs, plus the
+    default runs of the systems a reading does not change, :func:`experiment.with_defaults`)."""
+    view = with_defaults(runs, s)
+    by_reading = {r: claims(view, s, r) for r in READINGS}
+    rows = []
+    for c in by_reading["default"]:
+        cells = {}
+        for r, cl in by_reading.items():
+            other = find_claim(cl, c.claim, c.reference, c.subject)
+            if other is not None:
+                cells[r] = _cell(other)
+        rows.append(RobustRow(c.claim, c.reference, c.subject, cells))
+    return rows
+
+
+#: The ABS-phase metrics that the standstill regularisation v_eps must not change, and the stop metrics.
+ABS_PHASE_KEYS = ("slip_rms_error", "slip_mean_error", "overshoot", "reach_time", "late_mean_error", "late_std",
+                  "tracking_fraction", "abs_active_time", "torque_variation", "time_to_low_speed",
+                  "distance_to_low_speed")
+
+
+def v_eps_evidence(runs: Runs, s: Settings, reading: str = "v_eps") -> dict[str, float]:
+    """Default against the v_eps reading, paired over seeds and systems: the largest |difference| of each
+    ABS-phase metric, and the mean stopping time and distance (to standstill and to LOW_SPEED) of each."""
+    out: dict[str, float] = {}
+    pairs = 0
+    for key in ABS_PHASE_KEYS + ("stopping_time", "stopping_distance"):
+        diffs, a_all, b_all = [], [], []
+        for name in SYSTEM_NAMES:
+            a = runs.by_seed(("main", name), key)
+            b = runs.by_seed(prefix(reading, name), key)
+            for k in sorted(set(a) & set(b)):
+                if math.isfinite(a[k]) and math.isfinite(b[k]):
+                    diffs.append(abs(b[k] - a[k]))
+                    a_all.append(a[k])
+                    b_all.append(b[k])
+        pairs = max(pairs, len(diffs))
+        out[f"{key}.max_diff"] = max(diffs) if diffs else math.nan
+        out[f"{key}.default"] = float(np.mean(a_all)) if a_all else math.nan
+        out[f"{key}.reading"] = float(np.mean(b_all)) if b_all else math.nan
+    out["pairs"] = pairs
+    return out

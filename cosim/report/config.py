@@ -7,6 +7,7 @@ from :mod:`cosim.scenario`, so that the report says what was run.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
 from typing import Any
 
 from controllers.parameters import GRAY, REFERENCE_PARAMETERS, V_MIN
@@ -138,9 +139,94 @@ EXTRA_COLUMNS: dict[str, tuple[str, str, str]] = {
     "error_p90": (f"90th percentile of |e| after {TRANSIENT:g} s", "-", "{:.4f}"),
     "max_slip_active": ("largest slip while ABS on", "-", "{:.3f}"),
     "noise_std": ("std of the slip measurement noise", "-", "{:.4f}"),
+    "time_to_low_speed": (f"stopping time to {_metrics.LOW_SPEED:g} m/s", "s", "{:.3f}"),
+    "distance_to_low_speed": (f"stopping distance to {_metrics.LOW_SPEED:g} m/s", "m", "{:.3f}"),
 }
+LOW_SPEED: float = _metrics.LOW_SPEED
 
 
 def columns() -> dict[str, tuple[str, str, str]]:
     """Every metric of the report: cosim.metrics.COLUMNS, then EXTRA_COLUMNS."""
     return {**_metrics.COLUMNS, **EXTRA_COLUMNS}
+
+
+# -- how robust are the verdicts: the readings the paper leaves open ----------------------------
+@dataclass(frozen=True)
+class Reading:
+    """One reading of what the paper leaves open, varied alone from the report's default (or, for
+    :data:`FAITHFUL`, combined).
+
+    ``params`` are the overrides per component, ``controllers`` the controllers whose runs it changes
+    (the other systems' runs are the default ones, seed by seed: the parameter does not exist there);
+    ``source`` says which runs measure it: "robust" (runs of its own, :data:`ROBUST_SEEDS` seeds),
+    "algo" (the Gauss-Seidel runs) or "noise" (the noise readings' runs)."""
+
+    label: str
+    description: str
+    params: dict[str, dict[str, Any]] = field(default_factory=dict)
+    controllers: tuple[str, ...] = CONTROLLERS
+    algorithm: str = "jacobi"
+    source: str = "robust"
+
+
+def _h(name: str) -> Any:
+    return next(p.value for p in GRAY if p.name == name)
+
+
+#: GPID's own horizon and window: the paper states H = 10 for the GSMC only.
+GPID_H_ALT = 1
+GPID_N_ALT = 10
+#: The low-speed regularisation scale of the v_eps reading [m/s] (a tenth of the default).
+V_EPS_ALT = 0.1
+#: The brake actuator's lag time constant 1/c31 [s] (quoted in the reading's description).
+LAG_TAU: float = 1.0 / PARAMETERS_BY_NAME["c31"].value
+FAITHFUL = "faithful"
+
+#: The readings of the robustness table, in its column order (the default first).
+READINGS: dict[str, Reading] = {
+    "default": Reading("default", "the report's choices (the tables above)", source="main"),
+    "explicit-eq19": Reading("explicit (19)", "SMC/GSMC: `controller.equivalent_torque = explicit` — (19) as the "
+                             "paper writes it, Ft estimated at the previous sample's torque",
+                             {"controller": {"equivalent_torque": "explicit"}}, ("smc", "gsmc")),
+    "brake-lag": Reading("brake lag", f"`plant.brake_lag = true`: Inteco's first-order actuator lag, τ = 1/c31 = "
+                         f"{1e3 * LAG_TAU:.0f} ms", {"plant": {"brake_lag": True}}),
+    "v_eps": Reading(f"v_ε = {V_EPS_ALT:g}", f"`plant.v_eps = {V_EPS_ALT:g}` m/s: the standstill regularisation a "
+                     f"tenth of Inteco's {V_EPS:g} m/s", {"plant": {"v_eps": V_EPS_ALT}}),
+    "gpid-H": Reading(f"GPID H = {GPID_H_ALT}", f"GPID `controller.H = {GPID_H_ALT}` (the paper states H = "
+                      f"{_h('H')} for the GSMC only)", {"controller": {"H": GPID_H_ALT}}, ("gpid",)),
+    "gpid-n": Reading(f"GPID n = {GPID_N_ALT}", f"GPID `controller.n = {GPID_N_ALT}` (window; the paper's {_h('n')})",
+                      {"controller": {"n": GPID_N_ALT}}, ("gpid",)),
+    "predict-reference": Reading("forecast λR", "GPID/GSMC: `controller.predict_reference = true` — the "
+                                 "predictor forecasts the reference too", {"controller": {"predict_reference": True}},
+                                 ("gpid", "gsmc")),
+    "pid-literal": Reading("PID Tf = 0", "PID/GPID: `controller.Tf = 0` — the derivative as the paper writes it, "
+                           "no filter", {"controller": {"Tf": 0.0}}, ("pid", "gpid")),
+    GAUSS_SEIDEL: Reading("Gauss-Seidel", "the Gauss-Seidel master (no one-step delay of the torque)",
+                          algorithm=GAUSS_SEIDEL, source="algo"),
+    "encoder": Reading("encoder", "`plant.encoder = true`: the wheel speeds from quantised encoder angles "
+                       "(2π/2048, 1 ms quotients)", {"plant": {"encoder": True}}),
+    "simulink": Reading("noise: simulink", NOISE_READINGS["simulink"][1], source="noise"),
+    "simulink-tn0.1": Reading("noise: Tn = 0.1 s", NOISE_READINGS["simulink-tn0.1"][1], source="noise"),
+    "none": Reading("no noise", "no measurement noise (one run: the runs are deterministic)", source="noise"),
+    FAITHFUL: Reading("faithful", "explicit (19) + forecast λR + Gauss-Seidel (the paper's own choices where it "
+                      "states one; see the text)",
+                      {"controller": {"equivalent_torque": "explicit", "predict_reference": True}},
+                      algorithm=GAUSS_SEIDEL),
+}
+#: Paired noise seeds of each reading with runs of its own ("robust" and "algo").
+ROBUST_SEEDS = 20
+QUICK_ROBUST_SEEDS = 1
+
+
+def reading_params(reading: str, controller: str) -> dict[str, dict[str, Any]]:
+    """The overrides of ``reading`` that apply to ``controller`` (a controller parameter only where the
+    controller has it)."""
+    r = READINGS[reading]
+    from controllers.parameters import CONTROLLER_PARAMETERS
+    out: dict[str, dict[str, Any]] = {}
+    for component, values in r.params.items():
+        kept = {k: v for k, v in values.items()
+                if component != "controller" or k in CONTROLLER_PARAMETERS[controller]}
+        if kept:
+            out[component] = kept
+    return out

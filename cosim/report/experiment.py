@@ -14,8 +14,8 @@ import numpy as np
 
 from .. import metrics as _metrics
 from .config import (BAND, CONTROL_DELTA, DEFAULT_H, DEFAULT_N, EXTRA_COLUMNS, GAUSS_SEIDEL, LOCKED,
-                     LOCKED_V_MIN, MAIN_READING, NOISE_READINGS, PROBE_ROADS, ROADS, STOP_TIME, SYSTEM_NAMES,
-                     TRANSIENT)
+                     LOCKED_V_MIN, LOW_SPEED, MAIN_READING, NOISE_READINGS, PROBE_ROADS, READINGS, ROADS, STOP_TIME,
+                     SYSTEM_NAMES, TRANSIENT, reading_params)
 
 
 # -- metrics of one run -------------------------------------------------------------------------
@@ -37,7 +37,9 @@ def extra_metrics(data: np.ndarray, band: float = BAND) -> dict[str, float]:
     * error_p90: the 90th percentile of |e| over the same samples (the band the slip keeps 90 % of
       that time: the tracking criterion holds iff error_p90 <= band, up to ties);
     * max_slip_active: the largest slip while active (a locked wheel shows as ~1);
-    * noise_std: std of slip_measured - slip over the run.
+    * noise_std: std of slip_measured - slip over the run;
+    * time_to_low_speed, distance_to_low_speed: :func:`cosim.metrics.speed_reached` at LOW_SPEED (the
+      stop measured where the standstill regularisation cannot reach it).
     """
     t = data["time"]
     end = _metrics.stop_row(data)
@@ -45,6 +47,7 @@ def extra_metrics(data: np.ndarray, band: float = BAND) -> dict[str, float]:
     e = slip - data["reference.slip_ref"]
     out = dict.fromkeys(EXTRA_COLUMNS, math.nan)
     out["noise_std"] = float(np.std(data["plant.slip_measured"][: end + 1] - slip[: end + 1]))
+    out["time_to_low_speed"], out["distance_to_low_speed"] = _metrics.speed_reached(data, LOW_SPEED)
     idx = np.flatnonzero(active_until_stop(data))
     if len(idx) == 0:
         return out
@@ -104,6 +107,7 @@ class Settings:
     noise_seeds: int           # seeds of each alternative noise reading
     algorithm_seeds: int = 0   # seeds of the Gauss-Seidel check of the claims
     probes: bool = True        # run the wet and ice probes (PROBE_ROADS)
+    robust_seeds: int = 0      # seeds of each reading of the robustness table (config.READINGS)
 
 
 @dataclass
@@ -137,7 +141,44 @@ def prefix(reading: str, name: str) -> tuple:
         return ("main", name)
     if reading == GAUSS_SEIDEL:
         return ("algo", GAUSS_SEIDEL, name)
+    if reading in READINGS and READINGS[reading].source in ("main", "robust"):
+        return ("main", name) if READINGS[reading].source == "main" else ("robust", reading, name)
     return ("noise", reading, name)
+
+
+def robust_jobs(s: Settings) -> list[Job]:
+    """The runs of the readings with runs of their own: every system whose controller the reading changes,
+    over ``s.robust_seeds`` seeds (the main noise reading)."""
+    jobs = []
+    for reading, r in READINGS.items():
+        if r.source != "robust":
+            continue
+        for name in SYSTEM_NAMES:
+            controller = name.split("-")[0]
+            if controller not in r.controllers:
+                continue
+            for seed in range(s.robust_seeds):
+                params = {k: dict(v) for k, v in reading_params(reading, controller).items()}
+                params["plant"] = {**params.get("plant", {}), **_noise(MAIN_READING, seed)}
+                jobs.append(Job(("robust", reading, name, seed), name, params, algorithm=r.algorithm))
+    return jobs
+
+
+def with_defaults(runs: "Runs", s: Settings) -> "Runs":
+    """``runs`` plus, for each reading of its own runs, the default runs (seed by seed) of the systems it
+    does not change, under the reading's key: the same outcome objects, not new runs."""
+    extra: dict[tuple, Outcome] = {}
+    for reading, r in READINGS.items():
+        if r.source != "robust":
+            continue
+        for name in SYSTEM_NAMES:
+            if name.split("-")[0] in r.controllers:
+                continue
+            for seed in range(s.robust_seeds):
+                o = runs.outcomes.get(("main", name, seed))
+                if o is not None:
+                    extra[("robust", reading, name, seed)] = o
+    return Runs({**runs.outcomes, **extra}, runs.failures)
 
 
 def _noise(reading: str, seed: int) -> dict[str, Any]:
@@ -178,7 +219,7 @@ def make_jobs(s: Settings) -> list[Job]:
             comp["road"] = road
         params["plant"].update(_noise(MAIN_READING, 0))
         jobs.append(Job(("probe", road, 0), "gsmc-velocity", params))
-    return jobs
+    return jobs + robust_jobs(s)
 
 
 def _grid_params(road: str, h: int, n: int, seed: int) -> dict[str, dict[str, Any]]:

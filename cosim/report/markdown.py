@@ -18,16 +18,17 @@ from controllers.parameters import CONTROLLER_PARAMETERS
 from plant.friction import IntecoPolynomial
 
 from ..figures import friction_peaks
-from .analysis import (Claim, cell, claims, control_experiment, evidence, find_claim, grid_array, noise_fit,
-                       recommend, stats, APPROACH_SLIP, FAST_SPEED, LEAD_WINDOW, LOCK_SLIP, SLOW_SPEED)
-from .config import (BAND, CONSISTENT, CONTROL_DELTA, DEFAULT_H, DEFAULT_N, DISTANCE_TOLERANCE,
-                     GAUSS_SEIDEL, LABELS, LOCKED, LOCKED_V_MIN, MAIN_READING, NOISE_READINGS, PAPER_NOISE_POWER,
-                     PROBE_ROADS, REF_SLIP, REFERENCES, ROADS, STEP, STOP_SPEED, SYSTEM_NAMES, SYSTEM_STOP_TIME,
+from .analysis import (ABS_PHASE_KEYS, APPROACH_SLIP, FAST_SPEED, LEAD_WINDOW, LOCK_SLIP, SLOW_SPEED, Claim, cell,
+                       claims, control_experiment, evidence, find_claim, grid_array, noise_fit, recommend, robustness,
+                       stats, v_eps_evidence)
+from .config import (BAND, CONSISTENT, CONTROL_DELTA, DEFAULT_H, DEFAULT_N, DISTANCE_TOLERANCE, FAITHFUL,
+                     GAUSS_SEIDEL, LABELS, LOCKED, LOCKED_V_MIN, LOW_SPEED, MAIN_READING, NOISE_READINGS,
+                     PAPER_NOISE_POWER, READINGS, V_EPS_ALT, PROBE_ROADS, REF_SLIP, REFERENCES, ROADS, STEP, STOP_SPEED, SYSTEM_NAMES, SYSTEM_STOP_TIME,
                      TORQUE_MAX, TRACK_FRACTION, TRANSIENT, V0_KMH, V_EPS, VMIN, columns, sci, sigma)
 from .experiment import Runs, Settings
 from .pool import duration as _duration
 from .prose import _grid_text, _noise_text, _paired_cell_text, mean_std as _ms
-from .tables import _md_table, claims_markdown, metrics_section
+from .tables import _md_table, claims_markdown, metrics_section, robustness_markdown
 
 FINDINGS = Path(__file__).resolve().parents[2] / "docs" / "FINDINGS.md"
 
@@ -432,6 +433,101 @@ def _noise(ctx: Context) -> list[str]:
     return L
 
 
+def _seeds(n: int) -> str:
+    """The first n noise seeds, in words."""
+    return "noise seed 0" if n == 1 else f"noise seeds 0-{n - 1}"
+
+
+def _verdict_words(c) -> str:
+    return {"holds": "holds", "opposite": "the opposite holds", "no": "does not hold"}[c.verdict]
+
+
+def robust_text(rows, s: Settings) -> tuple[list[str], list[str]]:
+    """(the claims whose verdict is the same under every reading, one sentence per claim that flips)."""
+    same, flips = [], []
+    for row in rows:
+        base = row.cells["default"]
+        changed = row.flips()
+        if not changed:
+            same.append(f"{row.label} ({row.reference}: {_verdict_words(base)})")
+        else:
+            flips.append(f"*{row.label}* ({row.reference}; default: {_verdict_words(base)}) — "
+                         + "; ".join(f"{READINGS[r].label}: {_verdict_words(row.cells[r])} "
+                                     f"({row.cells[r].seeds_ok}/{row.cells[r].seeds})" for r in changed))
+    return same, flips
+
+
+def _robustness(ctx: Context) -> list[str]:
+    """Every claim under every reading the paper leaves open; the stopping time without the regularisation."""
+    runs, s, rel = ctx.runs, ctx.s, ctx.rel
+    rows = robustness(runs, s)
+    L: list[str] = []
+    add = L.append
+    add("## How robust are the verdicts?")
+    add("")
+    add("Every verdict above rests on choices the paper leaves open. Each reading below is varied alone from "
+        f"the report's default, with runs of its own over {_seeds(s.robust_seeds)} (the main noise "
+        "reading, paired seed by seed with the default runs); a system whose controller a reading does not "
+        "change keeps its default runs of the same seeds. The Gauss-Seidel column uses the "
+        f"{_seeds(s.algorithm_seeds)} of [the master-algorithm check](#does-a-verdict-hang-on-the-master-algorithm), "
+        f"the noise columns the runs of [the noise question](#the-noise-question) ({_seeds(s.noise_seeds)}; no "
+        "noise: one run). Readings:")
+    add("")
+    for r in READINGS.values():
+        add(f"* **{r.label}**: {r.description}.")
+    add("")
+    tf = _param("pid", "Tf")
+    add(f"*The most faithful combination* ({READINGS[FAITHFUL].label}) takes the paper at its word where it "
+        "says something: the equivalent torque (19) as it is written (explicit in the estimate of Ft), the "
+        "predictor that estimates the reference as well as the slip (its introduction), and the controller's "
+        "torque applied in the step it is computed, as a discrete controller in a Simulink model acts "
+        "(Gauss-Seidel). It keeps the rest of the default: the derivative filter "
+        f"(Tf = {tf:g} s; the literal law limit-cycles at low speed, which the paper's figures do not show), no "
+        "brake lag and no encoder (the paper's simulations add noise to the slip instead), the noise read as "
+        f"the variance (the only reading that fits its text), and Inteco's regularisation v_ε = {V_EPS:g} m/s "
+        "(the paper simulates Inteco's model).")
+    add("")
+    add(f"Cells: the verdict and the seeds in which the claim's inequality (or criterion) holds; *holds* "
+        f"needs {100 * CONSISTENT:g} % of the seeds, *opposite* means the opposite inequality holds in "
+        f"{100 * CONSISTENT:g} %, *no* neither. **Bold**: a verdict that differs from the default's. Also as "
+        f"[`robustness.md`]({rel.get('robustness_md', '')}), [`robustness.csv`]({rel.get('robustness_csv', '')}).")
+    add("")
+    add(robustness_markdown(rows))
+    add("")
+    same, flips = robust_text(rows, s)
+    add(f"**The same under every reading** ({len(same)} of {len(rows)}): " + ("; ".join(same) if same else "none")
+        + ".")
+    add("")
+    add(f"**Verdicts that flip** ({len(flips)} of {len(rows)}), and under which readings:")
+    add("")
+    for f in flips:
+        add(f"* {f}")
+    add("")
+    ev = v_eps_evidence(runs, s)
+    add("### Stopping times and the standstill regularisation")
+    add("")
+    if math.isfinite(ev.get("stopping_time.max_diff", math.nan)):
+        abs_keys = [k for k in ABS_PHASE_KEYS if not k.endswith("low_speed")]
+        worst = max(abs_keys, key=lambda k: ev[f"{k}.max_diff"] if math.isfinite(ev[f"{k}.max_diff"]) else -1.0)
+        add(f"Below v_ε the rig model fades slip and friction out, so the last metre per second is a numerical "
+            f"crawl, not braking. Default (v_ε = {V_EPS:g} m/s) against v_ε = {V_EPS_ALT:g} m/s, paired over "
+            f"{int(ev['pairs'])} runs (every system, {_seeds(s.robust_seeds)}): the ABS-phase metrics "
+            f"({', '.join(columns()[k][0] for k in abs_keys)}) differ by at most "
+            f"{ev[worst + '.max_diff']:.3g} ({columns()[worst][0]}), the stopping time and distance to "
+            f"{LOW_SPEED:g} m/s by at most {ev['time_to_low_speed.max_diff']:.3g} s and "
+            f"{ev['distance_to_low_speed.max_diff']:.3g} m, while the stop to standstill changes: mean stopping "
+            f"time {ev['stopping_time.default']:.3f} s → {ev['stopping_time.reading']:.3f} s, distance "
+            f"{ev['stopping_distance.default']:.3f} m → {ev['stopping_distance.reading']:.3f} m. So the report "
+            f"gives both: the stopping time and distance to standstill (V < {STOP_SPEED:g} m/s, the paper's figures) "
+            f"and to {LOW_SPEED:g} m/s (rows *stopping time/distance to {LOW_SPEED:g} m/s* of the metrics tables), "
+            "which do not depend on the regularisation; the verdicts on the stopping distance are the same with "
+            "either scale (the v_ε column above).")
+    else:
+        add("*(the v_ε runs are missing: no comparison)*")
+    add("")
+    return L
+
+
 def _grid_intro(ctx: Context) -> list[str]:
     """The open question: the grid, the roads and why snow."""
     runs, s, peaks = ctx.runs, ctx.s, ctx.peaks
@@ -594,7 +690,7 @@ def _files(ctx: Context) -> list[str]:
 #: The sections of REPORT.md, in order.
 SECTIONS: tuple[Callable[[Context], list[str]], ...] = (
     _header, _setup, _summary, _figures, _metrics, _claims, _why_gpid, _why_gsmc, _why_distances, _why_tracking,
-    _algorithm, _noise, _grid_intro, _grid_table, _grid_recommendation, _odd_things, _files)
+    _algorithm, _noise, _robustness, _grid_intro, _grid_table, _grid_recommendation, _odd_things, _files)
 
 
 def render(runs: Runs, s: Settings, rel: Mapping[str, str], timing: Mapping[str, float]) -> str:

@@ -6,9 +6,9 @@ import math
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
-from .analysis import Claim, cell, claims, fmt_stats, stats
-from .config import (CONTROLLERS, LABELS, LOCKED, MAIN_READING, NOISE_READINGS, REF_SLIP, REFERENCES, ROADS,
-                     SYSTEM_NAMES, columns, sigma)
+from .analysis import Claim, RobustRow, cell, claims, fmt_stats, robustness, stats
+from .config import (CONTROLLERS, LABELS, LOCKED, MAIN_READING, NOISE_READINGS, READINGS, REF_SLIP, REFERENCES,
+                     ROADS, SYSTEM_NAMES, columns, sigma)
 from .experiment import Runs, Settings, prefix
 
 def _write_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[Any]]) -> None:
@@ -84,7 +84,7 @@ def _runs_csv(path: Path, runs: Runs, s: Settings) -> None:
         kind = k[0]
         if kind in ("main", "control", LOCKED):
             case, system, a, b = "", k[1], k[2], ""
-        elif kind in ("noise", "algo"):
+        elif kind in ("noise", "algo", "robust"):
             case, system, a, b = k[1], k[2], k[3], ""
         elif kind == "grid":
             case, system, a, b = k[1], ROADS[k[1]][1], k[2], k[3]
@@ -144,6 +144,31 @@ def _noise_md(path: Path, runs: Runs, s: Settings) -> None:
     path.write_text("# The noise question: every system under every reading\n\n" + noise_markdown(runs) + "\n")
 
 
+def robustness_markdown(rows: Sequence[RobustRow]) -> str:
+    """Rows: claims; columns: the readings; cells: verdict and seeds (bold where it differs from the default)."""
+    header = ["claim", "reference"] + [READINGS[r].label for r in READINGS]
+    body = []
+    for row in rows:
+        base = row.cells["default"].verdict
+        body.append([row.label, row.reference] + [
+            (row.cells[r].text if row.cells[r].verdict == base else f"**{row.cells[r].text}**")
+            if r in row.cells else "—" for r in READINGS])
+    return _md_table(header, body, "ll")
+
+
+def _robustness_csv(path: Path, runs: Runs, s: Settings) -> None:
+    _write_csv(path, ["claim", "reference", "subject", "reading", "verdict", "seeds_ok", "seeds", "result"],
+               [[row.claim, row.reference, row.subject, r, c.verdict, c.seeds_ok, c.seeds, c.detail]
+                for row in robustness(runs, s) for r, c in row.cells.items()])
+
+
+def _robustness_md(path: Path, runs: Runs, s: Settings) -> None:
+    lines = ["# How robust are the verdicts? Every claim under every reading", "",
+             robustness_markdown(robustness(runs, s)), ""]
+    lines += [f"* **{r.label}**: {r.description}." for r in READINGS.values()]
+    path.write_text("\n".join(lines) + "\n")
+
+
 def _grid_csv(road: str):
     def write(path: Path, runs: Runs, s: Settings) -> None:
         keys = list(columns())
@@ -164,6 +189,8 @@ TABLES = {
     "noise_csv": ("noise.csv", _noise_csv),
     "noise_md": ("noise.md", _noise_md),
     **{f"grid_{road}_csv": (f"grid_{road}.csv", _grid_csv(road)) for road in ROADS},
+    "robustness_csv": ("robustness.csv", _robustness_csv),
+    "robustness_md": ("robustness.md", _robustness_md),
 }
 
 

@@ -25,7 +25,7 @@ FIGURES = ("fig03_friction.png", "fig06_slip_pid_gpid_constant.png", "fig07_dist
            "distance_all.png", "stopping_distance.png", "baseline_locked_wheel.png", "noise.png",
            "grid_dry.png", "grid_snow.png")
 TABLES = ("metrics.csv", "metrics.md", "claims.csv", "claims.md", "claims_numbers.csv", "noise.csv", "noise.md",
-          "grid_dry.csv", "grid_snow.csv", "runs.csv")
+          "grid_dry.csv", "grid_snow.csv", "runs.csv", "robustness.csv", "robustness.md")
 #: Metrics that are NaN by definition when the slip never enters the band.
 MAY_BE_UNDEFINED = {"settling_time", "reach_time"}
 
@@ -35,7 +35,7 @@ def recording(slip, ref=0.2, dt=1e-3, active=None):
     slip = np.asarray(slip, dtype=float)
     k = len(slip)
     names = ["time", "plant.slip", "plant.slip_measured", "reference.slip_ref", "controller.abs_active",
-             "controller.brake_torque", "plant.distance", "plant.stopped"]
+             "controller.brake_torque", "plant.distance", "plant.stopped", "plant.vehicle_speed"]
     data = np.zeros(k, dtype=[(n, np.bool_ if n in ("controller.abs_active", "plant.stopped") else float)
                               for n in names])
     data["time"] = np.arange(k) * dt
@@ -45,6 +45,7 @@ def recording(slip, ref=0.2, dt=1e-3, active=None):
     data["controller.abs_active"] = True if active is None else active
     data["plant.distance"] = np.linspace(0.0, 10.0, k)
     data["plant.stopped"][-1] = True
+    data["plant.vehicle_speed"] = np.linspace(5.0, 0.0, k)
     return data
 
 
@@ -72,6 +73,14 @@ def test_extra_metrics_overshoot_and_never_converging():
     assert math.isnan(m["reach_time"])               # |e| is 0.1, or 0.05 at the peak: never < 0.02
     assert m["late_mean_error"] == pytest.approx(-0.1)
     assert m["tracking_fraction"] == 0.0
+
+
+def test_stop_to_the_low_speed():
+    # the recording's speed falls linearly from 5 m/s to 0 over 500 samples, 5 - 5 r / 499 at row r: first
+    # <= 1 m/s at row 400 (r >= 399.2), t = 0.4 s, distance 10 * 400 / 499 m (its linear distance)
+    m = experiment.extra_metrics(recording(np.full(500, 0.2)))
+    assert m["time_to_low_speed"] == pytest.approx(0.4)
+    assert m["distance_to_low_speed"] == pytest.approx(10.0 * 400 / 499)
 
 
 def test_extra_metrics_without_abs_are_nan():
@@ -149,7 +158,8 @@ def test_report_md_embeds_every_figure_and_no_undefined_number(report):
         assert (md.parent / link).is_file(), link
     assert not re.search(r"\b(nan|inf)\b", text, re.IGNORECASE), "REPORT.md shows an undefined number"
     assert "runs failed" not in text
-    for heading in ("## Summary", "## The claims, measured", "## The noise question", "## The open question"):
+    for heading in ("## Summary", "## The claims, measured", "## The noise question", "## How robust are the verdicts?",
+                    "## The open question"):
         assert heading in text
 
 
@@ -234,3 +244,102 @@ def test_report_prose_types_in_no_number(module):
     path = Path(R.__file__).parent / f"{module}.py"
     typed = [(line, _NUMBER.findall(_ALLOWED.sub("", text)), text[:80]) for line, text in _prose_literals(path)]
     assert [t for t in typed if t[1]] == []
+
+
+# -- how robust are the verdicts -------------------------------------------------------------------------
+
+def _robust_csv(out):
+    return {(r["claim"], r["reference"], r["subject"], r["reading"]): r for r in _numbers(out / "robustness.csv")}
+
+
+def _per_seed(rows, reading, system, key, seeds):
+    """``key`` by seed of ``system`` under ``reading``, from runs.csv: the reading's own runs, else (a system it
+    does not change) the default runs of its seeds, as the report pairs them."""
+    r = config.READINGS[reading]
+    sets = {"main": ("main", ""), "algo": ("algo", config.GAUSS_SEIDEL), "noise": ("noise", reading),
+            "robust": ("robust", reading)}[r.source]
+    if r.source == "robust" and system.split("-")[0] not in r.controllers:
+        sets = ("main", "")
+    got = {int(x["seed_or_H"]): float(x[key]) for x in rows
+           if (x["set"], x["case"], x["system"]) == (sets[0], sets[1], system)}
+    return {k: v for k, v in got.items() if sets[0] != "main" or r.source == "main" or k < seeds}
+
+
+def test_robustness_verdicts_are_recomputed_from_the_runs(report):
+    # every comparison and tracking cell of robustness.csv, recounted from the per-run metrics of runs.csv
+    out, _, _ = report
+    runs = _numbers(out / "runs.csv")
+    cells = _robust_csv(out)
+    robust_seeds = config.QUICK_ROBUST_SEEDS
+    checked = 0
+    for reading in config.READINGS:
+        for text, key, better, worse, transform, _ in analysis.COMPARISONS:
+            for ref in config.REFERENCES:
+                a = _per_seed(runs, reading, f"{better}-{ref}", key, robust_seeds)
+                b = _per_seed(runs, reading, f"{worse}-{ref}", key, robust_seeds)
+                seeds = sorted(set(a) & set(b))
+                f = lambda v: transform(v) if math.isfinite(v) else math.inf
+                ok = sum(1 for k in seeds if f(a[k]) < f(b[k]))
+                opposite = sum(1 for k in seeds if f(a[k]) > f(b[k]))
+                row = cells[(text, ref, f"{better}/{worse}", reading)]
+                assert (int(row["seeds_ok"]), int(row["seeds"])) == (ok, len(seeds)), (reading, text, ref)
+                expected = ("holds" if ok >= config.CONSISTENT * len(seeds) else
+                            "opposite" if opposite >= config.CONSISTENT * len(seeds) else "no")
+                assert row["verdict"] == expected, (reading, text, ref)
+                checked += 1
+        for c in config.CONTROLLERS:
+            vals = _per_seed(runs, reading, f"{c}-velocity", "tracking_fraction", robust_seeds)
+            ok = sum(1 for v in vals.values() if v >= config.TRACK_FRACTION)
+            row = cells[("all controllers track the velocity-dependent reference", "velocity", c, reading)]
+            assert (int(row["seeds_ok"]), int(row["seeds"])) == (ok, len(vals)), (reading, c)
+            checked += 1
+    assert checked == len(config.READINGS) * (len(analysis.COMPARISONS) * len(config.REFERENCES)
+                                              + len(config.CONTROLLERS))
+
+
+def _section(text, heading):
+    start = text.index(heading)
+    end = text.index("\n## ", start + len(heading))
+    return text[start:end]
+
+
+def test_robustness_table_and_text_agree_with_the_csv(report):
+    out, md, _ = report
+    cells = _robust_csv(out)
+    section = _section(md.read_text(), "## How robust are the verdicts?")
+    table = [line for line in section.splitlines() if line.startswith("| ") and not line.startswith("| claim")]
+    labels = [config.READINGS[r].label for r in config.READINGS]
+    header = next(line for line in section.splitlines() if line.startswith("| claim"))
+    assert [h.strip() for h in header.strip("|").split("|")][2:] == labels
+    rows = {}
+    for line in table:
+        parts = [p.strip() for p in line.strip("|").split("|")]
+        rows[(parts[0], parts[1])] = dict(zip(config.READINGS, parts[2:]))
+    by_claim = {}
+    for (claim, ref, subject, reading), row in cells.items():
+        label = claim + (f" ({config.LABELS[subject]})" if claim.startswith("all controllers") else "")
+        by_claim.setdefault((label, ref), {})[reading] = row
+    assert set(rows) == set(by_claim)
+    same, flipped = set(), {}
+    for key, readings in by_claim.items():
+        base = readings["default"]["verdict"]
+        for reading, row in readings.items():
+            shown = f"{row['verdict']} {row['seeds_ok']}/{row['seeds']}"
+            bold = row["verdict"] != base
+            assert rows[key][reading] == (f"**{shown}**" if bold else shown), (key, reading)
+        changed = [r for r, row in readings.items() if row["verdict"] != base]
+        if changed:
+            flipped[key] = changed
+        else:
+            same.add(key)
+    # the text: the claims the same under every reading, and for each flip the readings named
+    same_line = next(line for line in section.splitlines() if line.startswith("**The same under every reading**"))
+    assert f"({len(same)} of {len(by_claim)})" in same_line
+    for label, ref in same:
+        assert f"{label} ({ref}:" in same_line
+    flips = [line for line in section.splitlines() if line.startswith("* *") and not line.startswith("* **")]
+    assert len(flips) == len(flipped)
+    for (label, ref), changed in flipped.items():
+        line = next(x for x in flips if x.startswith(f"* *{label}* ({ref};"))
+        named = [item.rsplit(": ", 1)[0] for item in line.split(" — ", 1)[1].split("; ")]
+        assert named == [config.READINGS[r].label for r in changed], (label, ref, line)
