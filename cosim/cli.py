@@ -38,7 +38,7 @@ Gauss-Seidel master; its parameters are named component.variable (e.g. plant.v0)
   abs-cosim validate --engine libcosim build/ssp/pid-velocity.ssp --stop-time 0.5
 with --engine libcosim the tolerance is 0: both engines run the same FMU code on the same numbers""",
     "report": """examples:
-  abs-cosim report -o docs/report                 # everything: 20 noise seeds, the full H x n grid (~3 min idle)
+  abs-cosim report -o docs/report                 # everything: 20 noise seeds, the robustness readings, the full H x n grid (~5 min idle)
   abs-cosim report -o /tmp/report --quick --seeds 3
 writes the figures and tables into the folder and the Markdown report next to it (../REPORT.md)""",
     "plot-friction": """examples:

@@ -352,10 +352,11 @@ class Cell:
     seeds_ok: int       # seeds in which the claimed inequality (or criterion) holds
     seeds: int
     detail: str = ""    # the measured numbers, in words
+    ties: int = 0       # seeds in which the two sides are equal (e.g. neither overshoots)
 
     @property
     def text(self) -> str:
-        return f"{self.verdict} {self.seeds_ok}/{self.seeds}"
+        return f"{self.verdict} {self.seeds_ok}/{self.seeds}" + (f", {self.ties} ties" if self.ties else "")
 
 
 @dataclass
@@ -383,8 +384,9 @@ def _cell(c: Claim) -> Cell:
         return Cell("holds" if c.holds else "no", int(c.numbers["seeds_ok"]), int(c.numbers["seeds"]), c.result)
     n = int(c.numbers["seeds"])
     ok = int(round(c.numbers["frac_holds"] * n))
+    opposite = int(round(c.numbers["frac_opposite"] * n))
     verdict = "holds" if c.holds else ("opposite" if c.verdict.endswith("(the opposite holds)") else "no")
-    return Cell(verdict, ok, n, c.result)
+    return Cell(verdict, ok, n, c.result, n - ok - opposite)
 
 
 def robustness(runs: Runs, s: Settings) -> list[RobustRow]:

@@ -47,6 +47,7 @@ class Context:
     fit: dict[str, dict[str, Any]]
     best: dict[str, tuple[int, int]]
     peaks: list
+    robust: list = None        # the claims under every reading (analysis.robustness)
     vmin: float = VMIN
 
     @property
@@ -184,6 +185,14 @@ def _summary(ctx: Context) -> list[str]:
         f"([why](#odd-things-found-in-the-models)). Detailed criteria, numbers and the reasons are in "
         "[the claims, measured](#the-claims-measured).")
     add("")
+    if ctx.robust:
+        steady = [r for r in ctx.robust if not r.flips()]
+        add(f"Under the readings the paper leaves open (equivalent torque, brake lag, regularisation, GPID's H and "
+            f"n, forecasting the reference, the literal derivative, the master algorithm, the encoder, the noise), "
+            f"{len(steady)} of the {len(ctx.robust)} verdicts (the tracking claim counted per controller) never change: "
+            "[how robust are the verdicts?](#how-robust-are-the-verdicts) says which change, and under which "
+            "reading.")
+        add("")
 
     return L
 
@@ -442,25 +451,28 @@ def _verdict_words(c) -> str:
     return {"holds": "holds", "opposite": "the opposite holds", "no": "does not hold"}[c.verdict]
 
 
-def robust_text(rows, s: Settings) -> tuple[list[str], list[str]]:
-    """(the claims whose verdict is the same under every reading, one sentence per claim that flips)."""
-    same, flips = [], []
+def robust_text(rows, s: Settings, unfit: tuple[str, ...] = ()) -> tuple[list[str], list[str], list[str]]:
+    """(the claims whose verdict is the same under every reading, those that change only under the noise
+    readings in ``unfit``, one sentence per claim that flips)."""
+    same, but_noise, flips = [], [], []
     for row in rows:
         base = row.cells["default"]
         changed = row.flips()
         if not changed:
             same.append(f"{row.label} ({row.reference}: {_verdict_words(base)})")
-        else:
+        if changed and all(r in unfit for r in changed):
+            but_noise.append(f"{row.label} ({row.reference}: {_verdict_words(base)})")
+        if changed:
             flips.append(f"*{row.label}* ({row.reference}; default: {_verdict_words(base)}) — "
                          + "; ".join(f"{READINGS[r].label}: {_verdict_words(row.cells[r])} "
                                      f"({row.cells[r].seeds_ok}/{row.cells[r].seeds})" for r in changed))
-    return same, flips
+    return same, but_noise, flips
 
 
 def _robustness(ctx: Context) -> list[str]:
     """Every claim under every reading the paper leaves open; the stopping time without the regularisation."""
     runs, s, rel = ctx.runs, ctx.s, ctx.rel
-    rows = robustness(runs, s)
+    rows = ctx.robust
     L: list[str] = []
     add = L.append
     add("## How robust are the verdicts?")
@@ -489,15 +501,22 @@ def _robustness(ctx: Context) -> list[str]:
     add("")
     add(f"Cells: the verdict and the seeds in which the claim's inequality (or criterion) holds; *holds* "
         f"needs {100 * CONSISTENT:g} % of the seeds, *opposite* means the opposite inequality holds in "
-        f"{100 * CONSISTENT:g} %, *no* neither. **Bold**: a verdict that differs from the default's. Also as "
+        f"{100 * CONSISTENT:g} %, *no* neither; *ties*: seeds in which both sides are equal (mostly no "
+        "overshoot on either side). **Bold**: a verdict that differs from the default's. Also as "
         f"[`robustness.md`]({rel.get('robustness_md', '')}), [`robustness.csv`]({rel.get('robustness_csv', '')}).")
     add("")
     add(robustness_markdown(rows))
     add("")
-    same, flips = robust_text(rows, s)
+    unfit = tuple(r for r in NOISE_READINGS if r != "none" and not ctx.fit[r]["fits"])
+    same, but_noise, flips = robust_text(rows, s, unfit)
     add(f"**The same under every reading** ({len(same)} of {len(rows)}): " + ("; ".join(same) if same else "none")
         + ".")
     add("")
+    if unfit:
+        add(f"**The same under every reading but the noise readings that do not fit the paper** "
+            f"({', '.join(READINGS[r].label for r in unfit)}; [the noise question](#the-noise-question)) "
+            f"({len(but_noise)} more): " + ("; ".join(but_noise) if but_noise else "none") + ".")
+        add("")
     add(f"**Verdicts that flip** ({len(flips)} of {len(rows)}), and under which readings:")
     add("")
     for f in flips:
@@ -520,8 +539,10 @@ def _robustness(ctx: Context) -> list[str]:
             f"{ev['stopping_distance.default']:.3f} m → {ev['stopping_distance.reading']:.3f} m. So the report "
             f"gives both: the stopping time and distance to standstill (V < {STOP_SPEED:g} m/s, the paper's figures) "
             f"and to {LOW_SPEED:g} m/s (rows *stopping time/distance to {LOW_SPEED:g} m/s* of the metrics tables), "
-            "which do not depend on the regularisation; the verdicts on the stopping distance are the same with "
-            "either scale (the v_ε column above).")
+            "which do not depend on the regularisation. "
+            + ("No verdict changes with the scale (the v_ε column above)." if not any("v_eps" in row.flips() for row in rows)
+               else "Verdicts that change with the scale: "
+               + "; ".join(f"{row.label} ({row.reference})" for row in rows if "v_eps" in row.flips()) + "."))
     else:
         add("*(the v_ε runs are missing: no comparison)*")
     add("")
@@ -652,7 +673,8 @@ def _odd_things(ctx: Context) -> list[str]:
     add(f"* **Slow standstill crawl.** Below v_ε = {V_EPS:g} m/s the plant fades slip and friction to zero (Inteco's "
         f"regularisation), so the car creeps: {ev.get('crawl_time', math.nan):.2f} s and "
         f"{100 * ev.get('crawl_distance', math.nan):.0f} cm of the PID run lie below {V_EPS:g} m/s. It inflates every "
-        "stopping time by the same amount and barely touches the distances.")
+        "stopping time by the same amount and barely touches the distances; the metrics tables therefore also "
+        f"give the stop to {LOW_SPEED:g} m/s ([the evidence](#stopping-times-and-the-standstill-regularisation)).")
     add(f"* **After the ABS switches off** (V < {vmin:g} m/s) the full torque locks the wheel within "
         f"{1e3 * ev.get('lock_delay', math.nan):.0f} ms (slip ≥ {LOCK_SLIP:g}, PID, seed 0; slip ≈ 1 in the top panels) — as the paper says the real brakes would.")
     add("* **Settling time of `cosim.metrics`** is fragile here: the PID's fluctuation grows as the car slows "
@@ -696,7 +718,7 @@ SECTIONS: tuple[Callable[[Context], list[str]], ...] = (
 def render(runs: Runs, s: Settings, rel: Mapping[str, str], timing: Mapping[str, float]) -> str:
     """The text of REPORT.md, from the measured numbers: the sections of :data:`SECTIONS`."""
     ctx = Context(runs, s, rel, timing, claims(runs, s), evidence(runs), control_experiment(runs),
-                  noise_fit(runs, s), recommend(runs, s), friction_peaks())
+                  noise_fit(runs, s), recommend(runs, s), friction_peaks(), robustness(runs, s))
     return "\n".join(line for section in SECTIONS for line in section(ctx))
 
 

@@ -157,8 +157,8 @@ def robustness_markdown(rows: Sequence[RobustRow]) -> str:
 
 
 def _robustness_csv(path: Path, runs: Runs, s: Settings) -> None:
-    _write_csv(path, ["claim", "reference", "subject", "reading", "verdict", "seeds_ok", "seeds", "result"],
-               [[row.claim, row.reference, row.subject, r, c.verdict, c.seeds_ok, c.seeds, c.detail]
+    _write_csv(path, ["claim", "reference", "subject", "reading", "verdict", "seeds_ok", "seeds", "ties", "result"],
+               [[row.claim, row.reference, row.subject, r, c.verdict, c.seeds_ok, c.seeds, c.ties, c.detail]
                 for row in robustness(runs, s) for r, c in row.cells.items()])
 
 

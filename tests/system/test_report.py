@@ -282,7 +282,8 @@ def test_robustness_verdicts_are_recomputed_from_the_runs(report):
                 ok = sum(1 for k in seeds if f(a[k]) < f(b[k]))
                 opposite = sum(1 for k in seeds if f(a[k]) > f(b[k]))
                 row = cells[(text, ref, f"{better}/{worse}", reading)]
-                assert (int(row["seeds_ok"]), int(row["seeds"])) == (ok, len(seeds)), (reading, text, ref)
+                assert (int(row["seeds_ok"]), int(row["seeds"]), int(row["ties"])) == (
+                    ok, len(seeds), len(seeds) - ok - opposite), (reading, text, ref)
                 expected = ("holds" if ok >= config.CONSISTENT * len(seeds) else
                             "opposite" if opposite >= config.CONSISTENT * len(seeds) else "no")
                 assert row["verdict"] == expected, (reading, text, ref)
@@ -324,7 +325,8 @@ def test_robustness_table_and_text_agree_with_the_csv(report):
     for key, readings in by_claim.items():
         base = readings["default"]["verdict"]
         for reading, row in readings.items():
-            shown = f"{row['verdict']} {row['seeds_ok']}/{row['seeds']}"
+            shown = f"{row['verdict']} {row['seeds_ok']}/{row['seeds']}" + (f", {row['ties']} ties"
+                                                                            if int(row["ties"]) else "")
             bold = row["verdict"] != base
             assert rows[key][reading] == (f"**{shown}**" if bold else shown), (key, reading)
         changed = [r for r, row in readings.items() if row["verdict"] != base]
