@@ -31,7 +31,9 @@ Brake torque (22) with the boundary layer of section III:
 
       TB_eq = A c (N0 + TB_prev) - d1 w1 - M10 + k (d2 w2 + M20).
 
-  It differs from the exact solution by A c (TB_prev - TB_eq) / (1 - A c) and needs no 1 - A c > 0.
+  It differs from the exact solution by A c (TB_prev - TB_eq) and needs no 1 - A c > 0. Where the
+  torque changes slowly (TB_prev ~ TB) the law TB = TB_eq,explicit - TB_h sw gives
+  TB - TB_eq = -TB_h sw / (1 - A c): the explicit form undoes the factor 1 - A c of the reaching rate.
 * **Switching torque (24) with (26) taken with equality.** TB_h = (w2 r2 J1 / r1)(F + eta),
   F = r1 (w2 r1 J2 + w1 r2 J1) / (w2^2 r2 J1 J2) |Ft - F^t|max, evaluated in the equal form
   TB_h = (A |Ft - F^t|max) + w2 r2 J1 eta / r1, which divides by w2 only through k.

@@ -517,7 +517,8 @@ def _robustness(ctx: Context) -> list[str]:
             f"({', '.join(READINGS[r].label for r in unfit)}; [the noise question](#the-noise-question)) "
             f"({len(but_noise)} more): " + ("; ".join(but_noise) if but_noise else "none") + ".")
         add("")
-    add(f"**Verdicts that flip** ({len(flips)} of {len(rows)}), and under which readings:")
+    add(f"**Verdicts that flip** ({len(flips)} of {len(rows)}), and under which readings (why, where it can be "
+        f"reasoned out: [FINDINGS.md]({rel.get('findings', 'FINDINGS.md')}#readings)):")
     add("")
     for f in flips:
         add(f"* {f}")
