@@ -16,6 +16,9 @@ systems if needed, runs every braking simulation of the report through :func:`co
   ``noise.png``);
 * the paper's open question: GSMC against the gray predictor's step size H and window n on the dry
   rig curve and on snow (heat maps ``grid_<road>.png``, ``grid_<road>.csv``);
+* how robust the verdicts are: every claim under each reading the paper leaves open
+  (:data:`config.READINGS`, varied alone, and the most faithful combination), over ``robust_seeds``
+  paired seeds (``robustness.csv``, ``robustness.md``);
 
 and ``REPORT.md`` beside ``out_dir`` (default), written from those numbers with the pictures embedded.
 

@@ -704,6 +704,8 @@ def _files(ctx: Context) -> list[str]:
             ("claims_numbers", "the numbers behind every verdict"), ("claims_md", "the claims table"),
             ("noise_csv", "every system under every noise reading"), ("noise_md", "the same as Markdown"),
             ("grid_dry_csv", "GSMC H × n grid, dry"), ("grid_snow_csv", "GSMC H × n grid, snow"),
+            ("robustness_csv", "every claim under every reading: verdict, seeds, ties, the numbers"),
+            ("robustness_md", "the robustness table with the readings described"),
             ("runs", "every run: set, case, system, seed (or H, n), error, all metrics")) if k in rel], "ll"))
     add("")
 
