@@ -16,6 +16,9 @@ systems if needed, runs every braking simulation of the report through :func:`co
   ``noise.png``);
 * the paper's open question: GSMC against the gray predictor's step size H and window n on the dry
   rig curve and on snow (heat maps ``grid_<road>.png``, ``grid_<road>.csv``);
+* how robust the verdicts are: every claim under each reading the paper leaves open
+  (:data:`config.READINGS`, varied alone, and the most faithful combination), over ``robust_seeds``
+  paired seeds (``robustness.csv``, ``robustness.md``);
 
 and ``REPORT.md`` beside ``out_dir`` (default), written from those numbers with the pictures embedded.
 
@@ -23,7 +26,7 @@ The main process never loads an FMU (pythonfmu FMUs run in the importing interpr
 dies is replaced and its unfinished runs are repeated (at most :data:`MAX_RESTARTS` times).
 
 Modules: :mod:`.config` (criteria, readings, roads), :mod:`.experiment` (the runs), :mod:`.pool`
-(the worker processes), :mod:`.analysis` (claims, verdicts, statistics), :mod:`.figures`,
+(the worker processes, on Dask), :mod:`.analysis` (claims, verdicts, statistics), :mod:`.figures`,
 :mod:`.tables`, :mod:`.prose` and :mod:`.markdown` (REPORT.md, one function per section).
 """
 from __future__ import annotations
@@ -34,27 +37,29 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 from .analysis import (Claim, cell, claims, control_experiment, evidence, fmt_stats, grid_array, noise_fit,
-                       recommend, stats)
-from .config import GRID_H, GRID_N, QUICK_GRID_H, QUICK_GRID_N, ROADS, columns, sigma
+                       recommend, robustness, stats, v_eps_evidence)
+from .config import (GRID_H, GRID_N, QUICK_GRID_H, QUICK_GRID_N, QUICK_ROBUST_SEEDS, ROADS, ROBUST_SEEDS, columns,
+                     sigma)
 from .experiment import (Job, Outcome, Runs, Settings, best_cell_jobs, extra_metrics, make_jobs, prefix,
                          prepare_systems, run_metrics)
 from .figures import FIGURES, write_figures
 from .markdown import SECTIONS, render, write_markdown
-from .pool import Progress, duration as _duration, pool_map, run_jobs
+from .pool import Progress, duration as _duration, pool_map, run_jobs, session
 from .tables import TABLES, claims_markdown, metrics_markdown, metrics_section, noise_markdown, write_tables
 
 __all__ = ["main_report", "Claim", "Job", "Outcome", "Runs", "Settings", "Progress", "FIGURES", "TABLES",
            "SECTIONS", "best_cell_jobs", "cell", "claims", "claims_markdown", "columns", "control_experiment",
            "evidence", "extra_metrics", "fmt_stats", "grid_array", "make_jobs", "metrics_markdown",
            "metrics_section", "noise_fit", "noise_markdown", "pool_map", "prefix", "prepare_systems",
-           "recommend", "render", "run_jobs", "run_metrics", "sigma", "stats", "write_figures",
+           "recommend", "render", "robustness", "v_eps_evidence",
+           "run_jobs", "run_metrics", "sigma", "stats", "write_figures",
            "write_markdown", "write_tables"]
 
 
 def main_report(out_dir: str | Path = "docs/report", seeds: int = 20, quick: bool = False,
                 progress: bool | Callable[[int, int, str], None] = True, jobs: int | None = None,
                 markdown: str | Path | None = None, grid: tuple[Sequence[int], Sequence[int]] | None = None,
-                noise_seeds: int | None = None) -> Path:
+                noise_seeds: int | None = None, robust_seeds: int | None = None) -> Path:
     """Run the report's simulations and write its figures, tables and REPORT.md; returns REPORT.md.
 
     Parameters
@@ -68,6 +73,8 @@ def main_report(out_dir: str | Path = "docs/report", seeds: int = 20, quick: boo
     markdown : path of the Markdown report (default: ``out_dir/../REPORT.md``).
     grid : (H values, n values) instead of the full or quick grid.
     noise_seeds : seeds of each alternative noise reading (default: ``seeds``).
+    robust_seeds : seeds of each reading of the robustness table (default ROBUST_SEEDS, quick
+        QUICK_ROBUST_SEEDS; at most ``seeds``).
     """
     if not isinstance(seeds, int) or seeds < 2:
         raise ValueError(f"seeds = {seeds!r} is not allowed: a spread needs at least 2 noise seeds")
@@ -75,6 +82,8 @@ def main_report(out_dir: str | Path = "docs/report", seeds: int = 20, quick: boo
         raise ValueError(f"jobs = {jobs!r} is not allowed: the number of worker processes must be >= 1")
     if noise_seeds is not None and (not isinstance(noise_seeds, int) or noise_seeds < 1):
         raise ValueError(f"noise_seeds = {noise_seeds!r} is not allowed: at least 1 seed per noise reading")
+    if robust_seeds is not None and (not isinstance(robust_seeds, int) or robust_seeds < 1):
+        raise ValueError(f"robust_seeds = {robust_seeds!r} is not allowed: at least 1 seed per reading")
     if grid is not None:
         bad = [h for h in grid[0] if int(h) < 1] + [n for n in grid[1] if int(n) < 4]
         if bad or not grid[0] or not grid[1]:
@@ -87,7 +96,8 @@ def main_report(out_dir: str | Path = "docs/report", seeds: int = 20, quick: boo
     s = Settings(seeds=seeds, grid_h=tuple(int(h) for h in gh), grid_n=tuple(int(n) for n in gn),
                  grid_seeds=min(seeds, 2 if quick else 10), control_seeds=min(seeds, 2 if quick else seeds),
                  noise_seeds=seeds if noise_seeds is None else noise_seeds, probes=not quick,
-                 algorithm_seeds=min(seeds, 2 if quick else 5))
+                 algorithm_seeds=min(seeds, 2 if quick else ROBUST_SEEDS),
+                 robust_seeds=min(seeds, robust_seeds or (QUICK_ROBUST_SEEDS if quick else ROBUST_SEEDS)))
     workers = max(1, jobs or os.cpu_count() or 1)
     job_list = make_jobs(s)
     total_runs = len(job_list) + len(ROADS) * s.grid_seeds
@@ -96,10 +106,11 @@ def main_report(out_dir: str | Path = "docs/report", seeds: int = 20, quick: boo
                 f"on {workers} worker(s)")
     descriptions = prepare_systems()
     try:
-        outcomes = run_jobs(job_list, descriptions, workers, bar)
-        # stage 2: the recommended (H, n) over the seeds of the paper's cell, for a paired comparison
-        second = best_cell_jobs(s, recommend(Runs(outcomes), s).get("both"))
-        outcomes.update(run_jobs(second, descriptions, workers, bar))
+        with session(workers):     # one Dask cluster for both stages
+            outcomes = run_jobs(job_list, descriptions, workers, bar)
+            # stage 2: the recommended (H, n) over the seeds of the paper's cell, for a paired comparison
+            second = best_cell_jobs(s, recommend(Runs(outcomes), s).get("both"))
+            outcomes.update(run_jobs(second, descriptions, workers, bar))
         if len(second) < len(ROADS) * s.grid_seeds:
             bar.update("the recommended cell is the paper's", n=len(ROADS) * s.grid_seeds - len(second))
     finally:

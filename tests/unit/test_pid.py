@@ -123,17 +123,28 @@ def test_commit_before_any_evaluate_raises():
 
 
 def test_low_speed_switch_latches():
-    """Below v_min: full torque, abs_active False; evaluate alone does not latch, commit does, and
-    the ABS stays off when the speed rises again (latched)."""
+    """Below v_min: full torque, abs_active False; evaluate alone does not latch, commit does once the
+    ABS has been on at a committed step, and the ABS stays off when the speed rises again (latched)."""
     ctrl = PID({"v_min": 3.0})
     assert ctrl.evaluate(0.2, 0.2, W1, W2, 2.9) == 9.03
     assert ctrl.abs_active is False
     ctrl.evaluate(0.2, 0.2, W1, W2, 3.0)
     assert ctrl.abs_active is True                 # V == v_min is not below it; nothing latched yet
+    ctrl.commit()                                  # the ABS has been on
     ctrl.evaluate(0.2, 0.2, W1, W2, 2.9)
     ctrl.commit()
     assert ctrl.evaluate(0.2, 0.2, W1, W2, 10.0) == 9.03
     assert ctrl.abs_active is False
+
+
+def test_low_speed_switch_does_not_latch_before_the_abs_was_on():
+    """A first committed step at 0 m/s (a master without initial exchange starts the inputs at 0) gives
+    the regular brake at that step only: at the car's real speed the ABS acts (controllers/switch.py)."""
+    ctrl = PID({"v_min": 3.0})
+    assert ctrl.evaluate(0.0, 0.0, 0.0, 0.0, 0.0) == 9.03 and ctrl.abs_active is False
+    ctrl.commit()
+    ctrl.evaluate(0.2, 0.2, W1, W2, 19.0)
+    assert ctrl.abs_active is True
 
 
 def test_diagnostics_of_pid():
@@ -189,3 +200,31 @@ def test_non_finite_input_named(cls, index, name, bad):
     inputs[index] = bad
     with pytest.raises(ValueError, match=rf"^{name} = "):
         cls().evaluate(*inputs)
+
+
+def test_gpid_forecasts_the_reference_when_asked():
+    """predict_reference: GPID = PID on lambda_p with the reference replaced by its own forecast
+    lambda_Rp; a PID fed both forecasts by independent GrayPredictors gives the same torque."""
+    gpid, pid = GrayPID({"predict_reference": True}), PID()
+    slip_gray, ref_gray = GrayPredictor(5, 10, 1.0), GrayPredictor(5, 10, 1.0)
+    slips = [0.0, 0.02, 0.05, 0.09, 0.12, 0.15, 0.17, 0.18, 0.19, 0.2, 0.205, 0.2]
+    for k, slip in enumerate(slips):
+        ref = 0.15 + 0.004 * k
+        lp, lrp = slip_gray.predict(slip), ref_gray.predict(ref)
+        u = gpid.evaluate(slip, ref, 50.0, 60.0, 15.0)
+        gpid.commit()
+        assert u == pid.evaluate(lp, lrp, 50.0, 60.0, 15.0)
+        pid.commit()
+        slip_gray.push(slip)
+        ref_gray.push(ref)
+
+
+def test_constant_reference_forecasts_to_itself():
+    """A constant window fits a = 0 in (34): the forecast reference is the reference, so with a constant
+    reference predict_reference changes the GPID's torque by rounding at most."""
+    on, off = GrayPID({"predict_reference": True}), GrayPID()
+    for slip in [0.0, 0.05, 0.1, 0.15, 0.18, 0.2, 0.21, 0.19, 0.2]:
+        a, b = on.evaluate(slip, 0.2, 50.0, 60.0, 15.0), off.evaluate(slip, 0.2, 50.0, 60.0, 15.0)
+        assert a == pytest.approx(b, rel=1e-9, abs=1e-9)
+        on.commit()
+        off.commit()
