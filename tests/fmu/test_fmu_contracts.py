@@ -66,9 +66,9 @@ def test_a_restored_state_reproduces_the_run_bit_for_bit(fmus, name):
 
 @pytest.mark.parametrize("name", ["AbsRig", "GraySmcController"])
 @pytest.mark.parametrize("time, step, words", [
-    (1 * H, float("nan"), "communication step nan"),
-    (1 * H, float("inf"), "communication step inf"),
-    (1 * H, -H, "communication step -0.001"),
+    (1 * H, float("nan"), "nan is not allowed"),
+    (1 * H, float("inf"), "inf is not allowed"),
+    (1 * H, -H, "-0.001 is not allowed"),
     (0.0, H, "not the end of the previous step"),          # back to the previous point
     (5 * H, H, "not the end of the previous step"),        # jumping ahead
 ])
