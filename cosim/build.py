@@ -51,6 +51,15 @@ class FmuRecipe:
     packages: tuple[str, ...]
 
     @property
+    def capability_flags(self) -> tuple[str, ...]:
+        """``pythonfmu build`` options that make the model description's CoSimulation capabilities
+        what the adapter does (``CoreSlave.capabilities``; pythonfmu writes its defaults otherwise):
+        every FMU gets and sets its state; a sampled controller refuses every step but its sample
+        time, so it cannot handle a variable communication step."""
+        fixed_step = self.name in {c.fmu for c in registry.CONTROLLERS.values()}
+        return ("--handle-state", *(("--no-variable-step",) if fixed_step else ()))
+
+    @property
     def script(self) -> Path:
         return FMU_SOURCES / f"{self.name}.py"
 
@@ -160,6 +169,7 @@ def fingerprint(recipe: FmuRecipe, compiler: Compiler | None = None) -> str:
     import pythonfmu
 
     digest = hashlib.sha256(f"pythonfmu {pythonfmu.__version__}\n".encode())
+    digest.update(" ".join(recipe.capability_flags).encode() + b"\0")
     for name, path in [(recipe.script.name, recipe.script), *recipe.sources().items()]:
         digest.update(name.encode() + b"\0")
         digest.update(path.read_bytes())
@@ -228,7 +238,7 @@ def build_fmu(recipe: FmuRecipe, out_dir: Path, force: bool = False) -> tuple[Pa
         project = _stage(recipe, staged)
         shutil.copyfile(recipe.script, staged / recipe.script.name)
         cmd = [sys.executable, "-m", "pythonfmu", "build", "-f", str(staged / recipe.script.name),
-               "-d", tmp, *project]
+               "-d", tmp, *recipe.capability_flags, *project]
         env = dict(os.environ, PYTHONPATH=str(staged), PYTHONDONTWRITEBYTECODE="1")
         proc = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=tmp)
         built = Path(tmp) / f"{recipe.name}.fmu"

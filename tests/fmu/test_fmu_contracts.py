@@ -108,3 +108,14 @@ def test_declared_capabilities(name, variable_step):
     caps = getattr(module, name).capabilities()
     assert caps == {"canGetAndSetFMUstate": True, "canSerializeFMUstate": False,
                     "canHandleVariableCommunicationStepSize": variable_step}
+
+
+@pytest.mark.parametrize("name", FMUS)
+def test_model_description_declares_the_capabilities(fmus, name):
+    """The built FMU's CoSimulation element says what the adapter does (``cosim.build`` passes the
+    matching ``pythonfmu build`` options; pythonfmu's defaults said no state and a variable step)."""
+    from fmpy import read_model_description
+
+    cosim = read_model_description(str(fmus[name])).coSimulation
+    caps = getattr(__import__(name), name).capabilities()
+    assert {key: getattr(cosim, key) for key in caps} == caps
