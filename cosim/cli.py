@@ -2,7 +2,8 @@
 
 Exit codes: 0 success; 1 a simulation that failed (results up to the failure are still written);
 2 a usage or input error (one line on stderr, no traceback unless ``--debug``); ``validate`` exits
-with the number of problems it found.
+with the number of problems it found; 130 after Ctrl-C and 143 after SIGTERM (a run stops between
+two steps, its rows so far go to ``<output>.interrupted<suffix>``, the output itself is untouched).
 """
 from __future__ import annotations
 
@@ -10,7 +11,6 @@ import argparse
 import math
 import os
 import sys
-import tempfile
 from pathlib import Path
 
 EXAMPLES = {
@@ -63,14 +63,60 @@ def _writable(path: str | None, what: str) -> Path | None:
     """Check before any work that ``path`` can be written (so that nothing is lost at the end)."""
     if path is None:
         return None
+    from cosim.files import is_special, target
+
     out = Path(path)
-    folder = out.parent if str(out.parent) else Path(".")
-    if out.is_dir():
+    real = target(out)               # a symbolic link is written through: check where it leads
+    folder = real.parent
+    if real.is_dir():
         raise UsageError(f"cannot write {what} {out}: it is a folder")
+    if is_special(real):             # a device or FIFO is written in place, never replaced
+        if not os.access(real, os.W_OK):
+            raise UsageError(f"cannot write {what} {out}: permission denied")
+        return out
     if not folder.is_dir():
-        raise UsageError(f"cannot write {what} {out}: folder {folder} does not exist")
-    if not os.access(folder, os.W_OK) or (out.exists() and not os.access(out, os.W_OK)):
+        raise UsageError(f"cannot write {what} {out}: folder {out.parent} does not exist")
+    if not os.access(folder, os.W_OK) or (real.exists() and not os.access(real, os.W_OK)):
         raise UsageError(f"cannot write {what} {out}: permission denied")
+    return out
+
+
+def _writable_folder(path: str | Path, what: str) -> Path:
+    """Check before any work that the folder ``path`` exists and is writable or can be created."""
+    folder = Path(path)
+    if folder.exists() and not folder.is_dir():
+        raise UsageError(f"cannot write {what} into {folder}: it is not a folder")
+    existing = folder
+    while not existing.exists():
+        existing = existing.parent
+    if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
+        raise UsageError(f"cannot write {what} into {folder}: {existing} is not writable")
+    return folder
+
+
+def _distinct(*outputs: tuple[str, Path | None]) -> None:
+    """Two outputs of one command must not be the same file (the second would overwrite the first)."""
+    from cosim.files import target
+
+    seen: dict[Path, str] = {}
+    for option, out in outputs:
+        if out is None:
+            continue
+        real = target(out)
+        if real in seen:
+            raise UsageError(f"{seen[real]} and {option} name the same file {out}: give each its own path")
+        seen[real] = option
+
+
+#: The formats ``--plot``/``plot-friction -o`` can write (matplotlib's, by the file's suffix).
+PLOT_FORMATS = ("png", "pdf", "svg", "jpg", "jpeg", "eps", "ps", "tif", "tiff", "webp")
+
+
+def _plot_path(path: str | None, what: str) -> Path | None:
+    out = _writable(path, what)
+    if out is not None and out.suffix.lower().lstrip(".") not in PLOT_FORMATS:
+        raise UsageError(f"cannot write {what} {out}: its suffix {out.suffix or '(none)'} names no picture "
+                         f"format; use one of {', '.join('.' + f for f in PLOT_FORMATS)}")
     return out
 
 
@@ -81,19 +127,14 @@ def _one_line(text: str) -> str:
 
 
 def _atomic_write(out: Path, write) -> None:
-    """``write(tmp_path)`` then rename, so a failure never leaves a half-written file."""
-    # the temporary file keeps the suffix: writers such as matplotlib infer the format from it
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}.", suffix=out.suffix, dir=out.parent if str(out.parent) else ".")
-    os.close(fd)
+    """``write(tmp_path)`` then rename onto ``out``'s target (:func:`cosim.files.atomic_write`: a
+    failure never leaves a half-written file; symlinks followed, permissions kept, devices written)."""
+    from cosim.files import atomic_write
+
     try:
-        write(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)        # mkstemp makes it private; the result follows the umask
-        os.replace(tmp, out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        atomic_write(out, write)
+    except OSError as error:            # e.g. a full disk, or -o /dev/full
+        raise UsageError(f"cannot write {out}: {error.strerror or error}") from None
 
 
 def _parse_params(items: list[str], components: list[str]) -> dict[str, dict[str, str]]:
@@ -188,10 +229,12 @@ def cmd_build(args) -> int:
 def cmd_run(args) -> int:
     from cosim import metrics
     from cosim.master import ConfigurationError
+    from cosim.interrupts import Interrupted
     from cosim.run import simulate
 
     csv_out = _writable(args.output, "results")
-    png_out = _writable(args.plot, "plot")
+    png_out = _plot_path(args.plot, "plot")
+    _distinct(("-o", csv_out), ("--plot", png_out))
     if args.step is not None and not (math.isfinite(args.step) and args.step > 0):
         raise UsageError(f"--step {args.step!r} is not allowed: the communication step must be > 0 s")
     if args.v0 is not None and not (math.isfinite(args.v0) and 0 <= args.v0 <= 360):
@@ -208,6 +251,9 @@ def cmd_run(args) -> int:
                               progress=progress)
         except (ConfigurationError, KeyError, ValueError) as error:
             raise UsageError(str(error).strip("'\"")) from None
+        except Interrupted as stop:
+            progress.done()
+            return _interrupted_run(stop, csv_out)
         finally:
             progress.done()
     if len(result.data) and csv_out:
@@ -234,10 +280,38 @@ def cmd_run(args) -> int:
     return 0
 
 
+def interrupted_path(out: Path) -> Path:
+    """Where the rows of an interrupted run go: beside ``out``, never over it (``results.csv`` ->
+    ``results.interrupted.csv``)."""
+    return out.with_name(f"{out.stem}.interrupted{out.suffix}")
+
+
+def _interrupted_run(stop, csv_out: Path | None) -> int:
+    """A run stopped by SIGINT/SIGTERM between two steps: the FMUs are already freed; the rows so far
+    go to :func:`interrupted_path`, the output itself is left as it was."""
+    import signal
+
+    result = stop.result
+    where = ""
+    if result is not None and len(result.data) and csv_out:
+        partial = interrupted_path(csv_out)
+        try:
+            _atomic_write(partial, result.write_csv)
+            where = f"; the {len(result.data)} rows so far are in {partial} ({csv_out} is unchanged)"
+        except OSError as error:
+            where = f"; the rows so far could not be written: {error}"
+    at = f" at t = {result.data['time'][-1]:.6g} s" if result is not None and len(result.data) else ""
+    print(f"abs-cosim: interrupted by {signal.Signals(stop.signum).name}{at}{where}", file=sys.stderr)
+    return stop.exit_code
+
+
 def cmd_export(args) -> int:
     from cosim.export import export_system
 
     out = _writable(args.output, "FMU")
+    if not (math.isfinite(args.stop_time) and args.stop_time > 0):
+        raise UsageError(f"--stop-time {args.stop_time!r} is not allowed: the stop time of the FMU's default "
+                         "experiment must be > 0 s")
     with _prepare(args.system, None, None) as system:
         path = export_system(system, out, stop_time=args.stop_time)
     print(f"wrote {path}")
@@ -247,6 +321,14 @@ def cmd_export(args) -> int:
 def cmd_report(args) -> int:
     from cosim.report import main_report
 
+    # every output place is checked before minutes of simulation
+    folder = _writable_folder(args.output, "the report's figures and tables")
+    markdown = Path(args.markdown) if args.markdown else folder.parent / "REPORT.md"
+    if markdown.is_dir():
+        raise UsageError(f"cannot write the Markdown report {markdown}: it is a folder")
+    _writable_folder(markdown.parent, "the Markdown report")
+    if markdown.exists() and not os.access(markdown, os.W_OK):
+        raise UsageError(f"cannot write the Markdown report {markdown}: permission denied")
     path = main_report(args.output, seeds=args.seeds, quick=args.quick, jobs=args.jobs, markdown=args.markdown)
     print(f"wrote {path}")
     return 0
@@ -298,7 +380,7 @@ def cmd_plot_friction(args) -> int:
 
     if args.road not in ROAD_CONDITIONS:
         raise UsageError(f"--road {args.road!r} is not known; choose one of {', '.join(ROAD_CONDITIONS)}")
-    out = _writable(args.output, "plot")
+    out = _plot_path(args.output, "plot")
     rows = []
     _atomic_write(out, lambda tmp: rows.extend(plot_friction(tmp, road=args.road)))
     print(format_peak_table(rows))
@@ -431,18 +513,25 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = parser()
-    args = ap.parse_args(argv)
-    if not getattr(args, "func", None):
-        ap.print_help()
-        return 2
+    args = None
     try:
+        from cosim.interrupts import terminate_as_interrupt
+
+        terminate_as_interrupt()      # SIGTERM: clean-up blocks run, exit code 143
+        ap = parser()
+        args = ap.parse_args(argv)
+        if not getattr(args, "func", None):
+            ap.print_help()
+            return 2
         return args.func(args)
-    except KeyboardInterrupt:
+    except BrokenPipeError:              # "abs-cosim run | head -1": the reader has gone, nothing to say
+        _silence_stdout()
+        return 0
+    except KeyboardInterrupt as stop:    # Ctrl-C, or SIGTERM (cosim.interrupts.Interrupted)
         print("abs-cosim: interrupted", file=sys.stderr)
-        return 130
+        return getattr(stop, "exit_code", 130)
     except Exception as error:  # one line for the user; the traceback with --debug
-        if args.debug:
+        if args is None or args.debug:
             raise
         from cosim.build import BuildError
         from cosim.master import ConfigurationError
@@ -454,6 +543,16 @@ def main(argv: list[str] | None = None) -> int:
         text = str(error).strip("'\"") if isinstance(error, KeyError) else str(error)
         print(f"abs-cosim: {prefix}: {_one_line(text) or type(error).__name__}", file=sys.stderr)
         return 2
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null so that flushing it at exit does not raise BrokenPipeError again."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):
+        pass
 
 
 def entry() -> None:

@@ -8,10 +8,12 @@ from __future__ import annotations
 
 import ctypes
 import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Sequence
+
+from . import interrupts
+from .files import unpack_folder
 
 #: True once this process has loaded a pythonfmu FMU (see :func:`exit_process`).
 _loaded = False
@@ -28,8 +30,14 @@ def exit_process(code: int) -> None:
     import os
     import sys
 
-    sys.stdout.flush()
-    sys.stderr.flush()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):     # a closed pipe (``| head -1``) or a closed stream: nothing to add
+            try:
+                os.dup2(os.open(os.devnull, os.O_WRONLY), stream.fileno())
+            except (OSError, ValueError):
+                pass
     if _loaded:
         os._exit(code)
     sys.exit(code)
@@ -110,8 +118,7 @@ class FmuSlave:
     """
 
     def __init__(self, path: str | Path, instance_name: str, echo_log: bool = False):
-        from fmpy import extract, read_model_description
-        from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, defaultCallbacks
+        from fmpy import read_model_description
 
         path = Path(path)
         if not path.exists():
@@ -121,17 +128,36 @@ class FmuSlave:
         self.log: list[str] = []
         self.echo = echo_log
         self.time: float | None = None
-        self.md = read_model_description(str(path), validate=True)
+        try:
+            self.md = read_model_description(str(path), validate=True)
+        except Exception as error:       # a corrupt archive, a broken or invalid modelDescription.xml
+            why = " ".join(str(error).split()) or type(error).__name__
+            raise ValueError(f"{instance_name}: {path} is not a valid FMU: {why}") from None
         if self.md.coSimulation is None:
-            raise ValueError(f"{path} is not a co-simulation FMU")
+            raise ValueError(f"{instance_name}: {path} is not a co-simulation FMU")
         self.variables: dict[str, Variable] = {
             v.name: Variable(v.name, v.valueReference, v.type, v.causality, v.variability,
                              getattr(v, "unit", None) or (v.declaredType.unit if v.declaredType else None),
                              v.start)
             for v in self.md.modelVariables
         }
-        self._dir = tempfile.mkdtemp(prefix=f"abs-cosim-{instance_name}-")
-        extract(str(path), self._dir)
+        # an ASCII path whatever the instance name and TMPDIR: pythonfmu cannot load an FMU unpacked
+        # under a non-ASCII folder (cosim.files.unpack_folder)
+        self._dir = unpack_folder(instance_name)
+        try:
+            self._load(path, instance_name)
+        except BaseException:
+            shutil.rmtree(self._dir, ignore_errors=True)     # a failed load leaves no temporary folder
+            raise
+
+    def _load(self, path: Path, instance_name: str) -> None:
+        from fmpy import extract
+        from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, defaultCallbacks
+
+        try:
+            extract(str(path), self._dir)
+        except Exception as error:
+            raise ValueError(f"{instance_name}: {path} cannot be unpacked: {error}") from None
 
         def logger(_env, _name, status, category, message):
             text = message.decode("utf-8", "replace") if message else ""
@@ -145,26 +171,36 @@ class FmuSlave:
         self._callbacks.logger = self._logger
         self._callbacks.allocateMemory = defaultCallbacks.allocateMemory
         self._callbacks.freeMemory = defaultCallbacks.freeMemory
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._dir,
-                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance_name)
+        try:
+            self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._dir,
+                                 modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance_name)
+        except Exception as error:       # no binary for this platform, a library that does not load
+            raise ValueError(f"{instance_name}: {path}: the FMU's library cannot be loaded: {error}") from None
         global _loaded
         _loaded = True
         self._call("fmi2Instantiate", lambda: self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True))
         self._alive = True
 
     # -- errors -----------------------------------------------------------------------------------
+    def _fail(self, call: str, status: int, time: float | None) -> None:
+        """Raise :class:`FmuError` for an FMI status above fmi2Warning; after fmi2Fatal the instance is
+        marked so that :meth:`close` never calls it again."""
+        known = 0 <= status < len(STATUS)
+        if status == 4 or not known:     # fmi2Fatal, or a status FMI does not define: treated as fatal
+            self._fatal = True
+        raise FmuError(self.name, call, STATUS[status] if known else "fatal", time, self.log)
+
     def _call(self, call: str, fn):
         from fmpy.fmi1 import FMICallException
 
         try:
-            return fn()
+            with interrupts.hold():      # a Ctrl-C waits until the call has returned
+                return fn()
         except FMICallException as error:
-            status = STATUS[error.status] if 0 <= error.status < 6 else "error"
-            if status == "fatal":
-                self._fatal = True
-            raise FmuError(self.name, call, status, self.time, self.log) from None
+            status = error.status
         except Exception as error:
             raise FmuError(self.name, call, "error", self.time, self.log + [str(error)]) from None
+        self._fail(call, status, self.time)
 
     def variable(self, name: str) -> Variable:
         try:
@@ -237,11 +273,12 @@ class FmuSlave:
             # after fmi2Fatal no FMI function may be called (FMI 2.0, section 2.1.3): the instance is
             # left allocated (pythonfmu 0.7.0 corrupts the interpreter if it is freed then)
             calls = () if getattr(self, "_fatal", False) else (self.fmu.terminate, self.fmu.freeInstance)
-            for fn in calls:
-                try:
-                    fn()
-                except Exception:
-                    pass
+            with interrupts.hold():
+                for fn in calls:
+                    try:
+                        fn()
+                    except Exception:
+                        pass
         shutil.rmtree(self._dir, ignore_errors=True)
 
     def __enter__(self):
@@ -291,8 +328,7 @@ class FmuSlave:
         name = f"fmi2{kind}"
 
         def fail(status):
-            raise FmuError(self.name, name, STATUS[status] if 0 <= status < len(STATUS) else "error",
-                           self.time, self.log)
+            self._fail(name, status, self.time)
 
         if kind.startswith("Get"):
             def get():
@@ -320,7 +356,6 @@ class FmuSlave:
             self.time = time
             status = fn(component, time, step, 1)
             if status > 1:
-                raise FmuError(self.name, "fmi2DoStep", STATUS[status] if 0 <= status < len(STATUS) else "error",
-                               time, self.log)
+                self._fail("fmi2DoStep", status, time)
         return do_step
 
