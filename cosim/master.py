@@ -32,6 +32,7 @@ checked by :func:`cosim.wiring.wiring_problems` before anything runs.
 from __future__ import annotations
 
 import math
+import operator
 import time as _time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence
@@ -132,6 +133,34 @@ class _Port:
         self.set: Callable[[Sequence], None] | None = slave.setter(kind, self.inputs) if self.inputs else None
         self.out_index: list[int] = []      # positions of the outputs in the row
         self.in_index: list[int] = []       # positions in the row of the values for the inputs
+
+    def reader(self):
+        """``read(row)``: this port's outputs into ``row`` (a slice assignment: the outputs of a port
+        are consecutive columns), or None without outputs."""
+        if not self.get:
+            return None
+        get, index = self.get, self.out_index
+        if index == list(range(index[0], index[0] + len(index))):
+            where = slice(index[0], index[0] + len(index))
+
+            def read(row):
+                row[where] = get()
+        else:
+            def read(row):
+                for i, v in zip(index, get()):
+                    row[i] = v
+        return read
+
+    def writer(self):
+        """``write(row)``: this port's connected inputs from ``row``, or None without inputs."""
+        if not self.set:
+            return None
+        set_, index = self.set, self.in_index
+        if len(index) == 1:
+            i = index[0]
+            return lambda row: set_((row[i],))
+        pick = operator.itemgetter(*index)
+        return lambda row: set_(pick(row))
 
 
 def slave_ports(slaves: Mapping[str, Any], order: Sequence[str], connections: Sequence[Connection]
@@ -289,10 +318,29 @@ class Master:
         everyone = self.order
         steppers = {name: (self.slaves[name].stepper() if hasattr(self.slaves[name], "stepper")
                            else self.slaves[name].do_step) for name in self.order}
+
+        # the work of one step as flat lists of (instance name, function): no lookups in the loop
+        def reads(names):
+            return [(n, f) for n in names for f in (p.reader() for p in ports[n]) if f]
+
+        def writes(names):
+            return [(n, f) for n in names for f in (p.writer() for p in ports[n]) if f]
+
+        if self.algorithm == "jacobi":
+            exchange = reads(everyone)               # then every input is set
+            inputs = writes(everyone)
+        else:
+            exchange = reads(plain) + [(n, f) for name in through
+                                       for n, f in writes([name]) + reads([name])]
+            inputs = writes(plain)
+        first_inputs = writes(everyone)              # k = 0: the values come from the initialization
+        steps = [(n, steppers[n]) for n in everyone]
         t0 = self.start_time
         h = self.step
+        n_steps = self.n_steps
         wall = _time.perf_counter()
         tick = max(1, self.n_steps // 50)
+        progress = self.progress
         k = 0
         current = None
         init_time = 0.0
@@ -308,37 +356,21 @@ class Master:
                 t = t0 + k * h
                 row[0] = t
                 if k:  # at k = 0 the values come from the initialization
-                    if self.algorithm == "jacobi":
-                        for name in everyone:
-                            current = name
-                            read(ports[name], row)
-                    else:
-                        for name in plain:
-                            current = name
-                            read(ports[name], row)
-                        for name in through:
-                            current = name
-                            write(ports[name], row)
-                            read(ports[name], row)
-                rows.append(list(row))
+                    for current, fn in exchange:
+                        fn(row)
+                rows.append(row[:])
                 if stop_index is not None and row[stop_index]:
                     stopped_by = f"{self.stop_when[0]}.{self.stop_when[1]}"
                     break
-                if k >= self.n_steps:
+                if k >= n_steps:
                     break
-                if self.algorithm == "jacobi" or k == 0:
-                    names = everyone
-                else:
-                    names = plain
-                for name in names:
-                    current = name
-                    write(ports[name], row)
-                for name in everyone:
-                    current = name
-                    steppers[name](t, h)
+                for current, fn in (inputs if k else first_inputs):
+                    fn(row)
+                for current, fn in steps:
+                    fn(t, h)
                 k += 1
-                if self.progress and k % tick == 0:
-                    self.progress(k / self.n_steps)
+                if progress and k % tick == 0:
+                    progress(k / n_steps)
         except Exception as exc:   # keep what was computed; say who failed and why
             failed = getattr(exc, "instance", current)
             error = str(exc)

@@ -59,6 +59,7 @@ flags (pythonfmu's build takes them from its command line: ``--handle-state``, `
 from __future__ import annotations
 
 import math
+import operator
 import sys
 import uuid
 from dataclasses import dataclass
@@ -74,6 +75,11 @@ from plant.version import __version__
 
 #: One reference to the script module's globals per instance (see the pythonfmu note above).
 _PINNED: list = []
+#: (class, FMI type, value references...) -> a function returning those variables of an instance as a
+#: list (pythonfmu reads the result with PyList_GetItem): one ``operator.attrgetter`` on the core when
+#: every variable is an output. Built at the first read of a batch; the value references of a class
+#: are the same in every instance (registered in the order of ``VARIABLES``).
+_BATCHES: dict = {}
 
 _NS = uuid.UUID("5d0c5f6e-8a8e-4c59-9d5e-2f1f6a0b4a11")
 
@@ -271,11 +277,30 @@ class CoreSlave(Fmi2Slave):
             self._rebuild()
         if self._dirty and self.FEEDTHROUGH:
             self._refresh()
-        table, core = self._get[kind], self.core
+        key = (type(self), kind, *vrs)
+        read = _BATCHES.get(key)
+        if read is None:
+            read = self._batch_reader(kind, vrs)
+            if len(_BATCHES) < 4096:     # bounded, whatever batches a host reads
+                _BATCHES[key] = read
+        return read(self)
+
+    def _batch_reader(self, kind, vrs):
+        """The reader of one batch of value references (TypeError for one that is not of ``kind``)."""
+        table = self._get[kind]
         try:
-            return [getattr(core if from_core else self, name) for from_core, name in (table[vr] for vr in vrs)]
+            entries = [table[vr] for vr in vrs]
         except KeyError as error:
             raise TypeError(f"variable with valueReference={error.args[0]} is not of type {kind.__name__}") from None
+        names = [name for _, name in entries]
+        if not entries:
+            return lambda slave: []
+        if all(from_core for from_core, _ in entries):
+            get = operator.attrgetter(*names)
+            if len(names) == 1:
+                return lambda slave: [get(slave.core)]
+            return lambda slave: list(get(slave.core))
+        return lambda slave: [getattr(slave.core if from_core else slave, name) for from_core, name in entries]
 
     def _fast_set(self, kind, vrs, values):
         table = self._set[kind]
