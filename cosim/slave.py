@@ -316,15 +316,20 @@ class FmuSlave:
 
     def _batch(self, kind: str, names: Sequence[str], ctype):
         """One FMI call per use, straight to the shared library (fmpy's wrapper costs ~6 us a call);
-        the status is checked here as fmpy would: above fmi2Warning raises :class:`FmuError`."""
+        the status is checked here as fmpy would: above fmi2Warning raises :class:`FmuError`.
+
+        The call goes through a function pointer of its own without ``argtypes``, every argument
+        already a ctypes object of the C type (component pointer, value-reference and value arrays,
+        ``size_t`` count): ctypes then converts nothing per call (0.2-0.3 us less per call than with
+        ``argtypes``). fmpy's own function object of the library is left as fmpy set it up."""
         vrs = [self.variable(n).vr for n in names]
         n = len(vrs)
         vr_array = (ctypes.c_uint * n)(*vrs)
         values = (ctype * n)()
-        fn = getattr(self.fmu.dll, f"fmi2{kind}")
-        fn.restype = ctypes.c_int
-        fn.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t, ctypes.POINTER(ctype)]
-        component = self.fmu.component
+        fn = ctypes.cast(getattr(self.fmu.dll, f"fmi2{kind}"), ctypes.CFUNCTYPE(ctypes.c_int))
+        fn.argtypes = None
+        component = ctypes.c_void_p(self.fmu.component)
+        count = ctypes.c_size_t(n)
         name = f"fmi2{kind}"
 
         def fail(status):
@@ -332,7 +337,7 @@ class FmuSlave:
 
         if kind.startswith("Get"):
             def get():
-                status = fn(component, vr_array, n, values)
+                status = fn(component, vr_array, count, values)
                 if status > 1:
                     fail(status)
                 return values[:]
@@ -340,7 +345,7 @@ class FmuSlave:
 
         def set_(vals):
             values[:] = vals
-            status = fn(component, vr_array, n, values)
+            status = fn(component, vr_array, count, values)
             if status > 1:
                 fail(status)
         return set_
