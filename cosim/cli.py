@@ -38,7 +38,7 @@ Gauss-Seidel master; its parameters are named component.variable (e.g. plant.v0)
   abs-cosim validate --engine libcosim build/ssp/pid-velocity.ssp --stop-time 0.5
 with --engine libcosim the tolerance is 0: both engines run the same FMU code on the same numbers""",
     "report": """examples:
-  abs-cosim report -o docs/report                 # everything: 20 noise seeds, the full H x n grid (~3 min idle)
+  abs-cosim report -o docs/report                 # everything: 20 noise seeds, the robustness readings, the full H x n grid (~5 min idle)
   abs-cosim report -o /tmp/report --quick --seeds 3
 writes the figures and tables into the folder and the Markdown report next to it (../REPORT.md)""",
     "sweep": """examples:
@@ -515,9 +515,9 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = None
     try:
-        from cosim.interrupts import terminate_as_interrupt
+        from cosim.interrupts import install_command_line_handlers
 
-        terminate_as_interrupt()      # SIGTERM: clean-up blocks run, exit code 143
+        install_command_line_handlers()     # SIGINT/SIGTERM: clean-up blocks run, exit code 130/143
         ap = parser()
         args = ap.parse_args(argv)
         if not getattr(args, "func", None):
@@ -531,7 +531,12 @@ def main(argv: list[str] | None = None) -> int:
         print("abs-cosim: interrupted", file=sys.stderr)
         return getattr(stop, "exit_code", 130)
     except Exception as error:  # one line for the user; the traceback with --debug
-        if args is None or args.debug:
+        from cosim.interrupts import received
+
+        if received() is not None:       # an interrupt that C code (an import) turned into another error
+            print("abs-cosim: interrupted", file=sys.stderr)
+            return 128 + received()
+        if getattr(args, "debug", False):
             raise
         from cosim.build import BuildError
         from cosim.master import ConfigurationError

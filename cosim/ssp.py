@@ -7,7 +7,8 @@ Layout of one system in the repository (an unpacked SSP)::
 
 The SSD references each FMU as ``resources/<Model>.fmu``. ``abs-cosim build`` packs the folder and the
 built FMUs into ``build/ssp/<name>.ssp``; reading an SSD from the repository folder, where no FMU is
-stored, falls back to ``build/fmus/<Model>.fmu`` (an ``.ssp`` archive never does: it must hold its FMUs). Connectors carry the units of the FMU variables.
+stored, falls back to ``build/fmus/<Model>.fmu`` (an ``.ssp`` archive never does: it must hold its
+FMUs). Connectors carry the units of the FMU variables.
 
 What other engines need, side by side (docs/HOSTS.md has the measurements):
 
