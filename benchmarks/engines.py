@@ -5,7 +5,10 @@ For each controller (the paper's scenario, constant reference, 70 km/h to stands
 * **core loop** - ``cosim.engines.core_loop`` (the same plant and controller classes, no FMI);
 * **master J / GS** - ``cosim.run.simulate`` on the packed ``.ssp`` (Jacobi, Gauss-Seidel);
 * **ecos** - ecospy 0.7.2 on the same ``.ssp`` (``init(parameter_set="scenario")``, in a child
-  process: ``cosim.engines.ecos``; its time includes ``init``);
+  process: ``cosim.engines.ecos``), twice: reading every output through ecospy after every step (the
+  run compared with the master; its time includes ``init``), and ecos's floor: as many steps as the
+  master took in one ``step(n)`` call with nothing recorded (the fair "faster than ecos" line: the
+  master records every output at every step);
 * **libcosim** - libcosimpy on the same ``.ssp`` (``cosim.engines.libcosim``, child process);
 * **container** - the system exported as one FMU (``cosim.export``): through ``fmpy.simulate_fmu``
   (``output_interval=1e-3``, the whole call) and through a plain ``doStep`` + ``getReal`` loop.
@@ -42,7 +45,7 @@ from cosim import registry, scenario  # noqa: E402
 from cosim.engines.core_loop import run as core_run  # noqa: E402
 from cosim.paths import SSP_DIR  # noqa: E402
 
-ENGINES = ("core J", "core GS", "master J", "master GS", "ecos", "libcosim", "container sim", "container loop")
+ENGINES = ("core J", "core GS", "master J", "master GS", "ecos", "ecos step(n)", "libcosim", "container sim", "container loop")
 README_BEGIN = "<!-- speed table: benchmarks/engines.py --write-readme -->"
 README_END = "<!-- end of speed table -->"
 
@@ -114,6 +117,12 @@ def run_ecos(ssp: Path):
     if result.error:
         raise SystemExit(f"ecos: {result.error}")
     return result.wall_time, len(result.data) - 1, result.data, 0.0
+
+
+def run_ecos_stepping(ssp: Path, steps: int):
+    from cosim.engines import ecos
+
+    return ecos.stepping_time(ssp, steps), steps, None, 0.0
 
 
 def run_libcosim(ssp: Path):
@@ -242,6 +251,8 @@ def bench(controller: str, repeat: int, skip: set[str], tmp: Path) -> dict:
                     ("reused GS", lambda: reused.run("gauss-seidel"))]
             if "ecos" not in skip:
                 runs.append(("ecos", lambda: run_ecos(ssp)))
+                # ecos's floor: as many steps as the master took, in one step(n) call, nothing recorded
+                runs.append(("ecos step(n)", lambda: run_ecos_stepping(ssp, steps["master J"])))
             if "libcosim" not in skip:
                 runs.append(("libcosim", lambda: run_libcosim(ssp)))
             if container is not None:
@@ -252,7 +263,9 @@ def bench(controller: str, repeat: int, skip: set[str], tmp: Path) -> dict:
                 wall, k, result, setup = fn()
                 times.setdefault(key, []).append(wall / k)
                 setups.setdefault(key, []).append(setup)
-                data[key], steps[key] = result, k
+                if result is not None:
+                    data[key] = result
+                steps[key] = k
     finally:
         reused.close()
     return {"times": times, "setups": setups, "data": data, "steps": steps}
@@ -270,7 +283,8 @@ def table(results: dict[str, dict]) -> str:
             core = min(times["core GS" if key.endswith("GS") or key.startswith("container") else "core J"])
             setup = statistics.median(setups[key])
             label = {"reused J": "master J, reused instances", "reused GS": "master GS, reused instances",
-                     "ecos": "ecos (incl. init)", "container sim": "container, simulate_fmu (whole call)",
+                     "ecos": "ecos, every output read after each step (incl. init)",
+                     "ecos step(n)": "ecos, one step(n) call, nothing recorded", "container sim": "container, simulate_fmu (whole call)",
                      "container loop": "container, doStep loop"}.get(key, key)
             lines.append(f"| {controller.upper()} | {label} | {steps[key]} | {min(t) * 1e6:.1f} | "
                          f"{statistics.median(t) * 1e6:.1f} | {scenario.STEP / min(t):.1f} | "

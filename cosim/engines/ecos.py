@@ -101,8 +101,45 @@ def simulate(ssp_path: str | Path, stop_time: float | None = None,
     return EcosResult(data, meta["parameters"], meta["error"], meta["stopped_by"], meta["wall_time"])
 
 
+def stepping_time(ssp_path: str | Path, steps: int, parameter_set: str | None = PARAMETER_SET,
+                  timeout: float = 600.0) -> float:
+    """Seconds ecos takes for ``steps`` steps of the ``.ssp`` in one ``step(steps)`` call after ``init``,
+    nothing read in between (ecos's own floor, for benchmarks: :func:`simulate` reads every output
+    through ecospy after every step, which costs more than the step)."""
+    with tempfile.TemporaryDirectory(prefix="abs-cosim-ecos-") as tmp:
+        job = Path(tmp) / "job.json"
+        out = Path(tmp) / "time.json"
+        job.write_text(json.dumps({"mode": "time", "ssp": str(Path(ssp_path).resolve()), "steps": int(steps),
+                                   "step": read_system(ssp_path).step, "parameter_set": parameter_set,
+                                   "out": str(out)}))
+        proc = subprocess.run([sys.executable, "-m", "cosim.engines.ecos", str(job)], capture_output=True,
+                              text=True, timeout=timeout, env=os.environ.copy())
+        if not out.exists():
+            raise RuntimeError(f"ecos child exited with {proc.returncode}: {(proc.stderr or proc.stdout)[-500:]}")
+        return json.loads(out.read_text())["seconds"]
+
+
+def _time_child(job: dict) -> None:
+    from ecospy import EcosSimulation
+    from ecospy.lib import EcosLib
+
+    EcosLib.set_log_level("warn")
+    sim = EcosSimulation(step_size=job["step"], ssp_path=job["ssp"])
+    if not sim.init(parameter_set=job["parameter_set"]):
+        raise SystemExit(f"init failed: {EcosLib.get_last_error()}")
+    t0 = _time.perf_counter()
+    sim.step(job["steps"])
+    seconds = _time.perf_counter() - t0
+    Path(job["out"]).write_text(json.dumps({"seconds": seconds}))
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
+
+
 def _child(job_path: str) -> None:
     job = json.loads(Path(job_path).read_text())
+    if job.get("mode") == "time":
+        _time_child(job)
     from ecospy import EcosSimulation
     from ecospy.lib import EcosLib
 
