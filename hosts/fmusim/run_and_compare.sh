@@ -7,9 +7,9 @@
 #   WORKDIR  where FMUs, inputs and results go (default: a new temporary folder); kept afterwards
 # environment:
 #   PYTHON   the interpreter with the project installed (default: .venv/bin/python, else python3)
-#   FMU_ENV  python (default): give fmusim LD_PRELOAD/PYTHONHOME/PYTHONPATH of $PYTHON, which a
-#            pythonfmu binary needs in a process without Python; none: run fmusim with the caller's
-#            environment unchanged (for FMUs whose binary finds Python by itself)
+#   FMU_ENV  none (default): run the host with the caller's environment (the FMUs' loader finds a
+#            Python with numpy itself); python: give fmusim LD_PRELOAD/PYTHONHOME/PYTHONPATH of $PYTHON, which a
+#            pythonfmu binary needs in a process without Python (FMUs with pythonfmu's own binary)
 #   FMUS     a folder with the six .fmu files to use instead of building them into WORKDIR
 # exit code: 0 when every FMU ran and equals the Python run to the 16 digits fmusim prints; 1 otherwise
 set -euo pipefail
@@ -24,7 +24,7 @@ WORK=$(cd "$WORK" && pwd)
 if [ -z "${PYTHON:-}" ]; then
   if [ -x "$ROOT/.venv/bin/python" ]; then PYTHON=$ROOT/.venv/bin/python; else PYTHON=python3; fi
 fi
-FMU_ENV=${FMU_ENV:-python}
+FMU_ENV=${FMU_ENV:-none}
 STEP=1e-3
 cd "$ROOT"
 CALLER_PYTHONPATH=${PYTHONPATH-}
@@ -47,27 +47,9 @@ for f in AbsRig SlipReference PidController GrayPidController SmcController Gray
 done
 
 # -- the environment of fmusim ---------------------------------------------------------------------
-HOST_ENV=()
-if [ "$FMU_ENV" = python ]; then
-  read -r LIBPYTHON HOME_ SITE < <(py - <<'EOF'
-import sys, sysconfig, pathlib, numpy
-libdir = pathlib.Path(sysconfig.get_config_var("LIBDIR") or "")
-names = [n for n in (sysconfig.get_config_var("INSTSONAME"), sysconfig.get_config_var("LDLIBRARY")) if n and not n.endswith(".a")]
-multiarch = sysconfig.get_config_var("MULTIARCH") or ""
-found = [str(d / n) for d in (libdir, libdir / multiarch) for n in names if (d / n).is_file()]
-if not found:
-    sys.exit(f"error: {sys.executable} has no shared libpython: a pythonfmu binary cannot run in fmusim")
-print(found[0], sys.base_prefix, pathlib.Path(numpy.__file__).resolve().parent.parent)
-EOF
-  )
-  HOST_ENV=(env "LD_PRELOAD=$LIBPYTHON" "PYTHONHOME=$HOME_" "PYTHONPATH=$SITE")
-  echo "fmusim environment: LD_PRELOAD=$LIBPYTHON PYTHONHOME=$HOME_ PYTHONPATH=$SITE"
-elif [ "$FMU_ENV" = none ]; then
-  # fmusim gets the caller's environment, not the PYTHONPATH set above for this script
-  if [ -n "$CALLER_PYTHONPATH" ]; then HOST_ENV=(env "PYTHONPATH=$CALLER_PYTHONPATH"); else HOST_ENV=(env -u PYTHONPATH); fi
-else
-  echo "error: FMU_ENV=$FMU_ENV: must be python or none" >&2; exit 2
-fi
+HOST_NAME=fmusim
+# shellcheck source=../host_env.sh
+. "$ROOT/hosts/host_env.sh"
 
 # -- inputs: a constant brake torque for the plant, closed-loop signals for the others --------------
 mkdir -p "$WORK/loop" "$WORK/inputs" "$WORK/fmusim" "$WORK/python"

@@ -9,8 +9,9 @@
 #   WORKDIR      where systems, logs and results go (default: a new temporary folder); kept afterwards
 # environment:
 #   PYTHON   the interpreter with the project installed (default: .venv/bin/python, else python3)
-#   FMU_ENV  python (default): give the OMSimulator executable LD_PRELOAD/PYTHONHOME/PYTHONPATH of $PYTHON
-#            (a pythonfmu binary needs them in a process without Python); none: the caller's environment
+#   FMU_ENV  none (default): the caller's environment (the FMUs' loader finds a Python with numpy
+#            itself); python: give the OMSimulator executable LD_PRELOAD/PYTHONHOME/PYTHONPATH of $PYTHON
+#            (a pythonfmu binary needs them in a process without Python)
 #   SSPS     a folder with the .ssp files to use instead of building them into WORKDIR
 #   STOP     stop time [s] given to OMSimulator (default 10, the systems' own; its command line would use 1)
 # Three runs per system: A = command line, B = Python package, C = Python package with
@@ -31,7 +32,7 @@ WORK=$(cd "$WORK" && pwd)
 if [ -z "${PYTHON:-}" ]; then
   if [ -x "$ROOT/.venv/bin/python" ]; then PYTHON=$ROOT/.venv/bin/python; else PYTHON=python3; fi
 fi
-FMU_ENV=${FMU_ENV:-python}
+FMU_ENV=${FMU_ENV:-none}
 STOP=${STOP:-10}
 TOL=1e-12
 SYSTEMS=(pid-constant pid-velocity gpid-constant gpid-velocity smc-constant smc-velocity gsmc-constant gsmc-velocity)
@@ -51,25 +52,9 @@ else
   SSP_DIR=$WORK/build/ssp
 fi
 
-HOST_ENV=()
-if [ "$FMU_ENV" = python ]; then
-  read -r LIBPYTHON HOME_ SITE < <(py - <<'EOF'
-import sys, sysconfig, pathlib, numpy
-libdir = pathlib.Path(sysconfig.get_config_var("LIBDIR") or "")
-names = [n for n in (sysconfig.get_config_var("INSTSONAME"), sysconfig.get_config_var("LDLIBRARY")) if n and not n.endswith(".a")]
-multiarch = sysconfig.get_config_var("MULTIARCH") or ""
-found = [str(d / n) for d in (libdir, libdir / multiarch) for n in names if (d / n).is_file()]
-if not found:
-    sys.exit(f"error: {sys.executable} has no shared libpython: a pythonfmu binary cannot run in OMSimulator")
-print(found[0], sys.base_prefix, pathlib.Path(numpy.__file__).resolve().parent.parent)
-EOF
-  )
-  HOST_ENV=(env "LD_PRELOAD=$LIBPYTHON" "PYTHONHOME=$HOME_" "PYTHONPATH=$SITE")
-elif [ "$FMU_ENV" = none ]; then
-  if [ -n "$CALLER_PYTHONPATH" ]; then HOST_ENV=(env "PYTHONPATH=$CALLER_PYTHONPATH"); else HOST_ENV=(env -u PYTHONPATH); fi
-else
-  echo "error: FMU_ENV=$FMU_ENV: must be python or none" >&2; exit 255
-fi
+HOST_NAME=OMSimulator
+# shellcheck source=../host_env.sh
+. "$ROOT/hosts/host_env.sh"
 
 # names OMSimulator gives the columns: command line <model>.<system>.<component>.<variable>,
 # Python package <system>.<component>.<variable>

@@ -143,12 +143,15 @@ def test_the_build_fingerprint_covers_the_loader_and_the_compiler(monkeypatch, t
     assert build.fingerprint(recipe) != base
 
 
-URI_CHILD = r"""
-import ctypes, json, os, sys
+#: The start of the child scripts below: the FMU ``fmu`` extracted to ``folder``, its value
+#: references ``vr`` and fmpy callbacks whose logger collects the FMU's messages in ``log``.
+CHILD_PRELUDE = r"""
+import ctypes, gc, json, os, sys
 from fmpy import extract, read_model_description, calloc, free
+from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE,
                        fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CoSimulation)
-fmu, folder, uris = sys.argv[1], sys.argv[2], json.loads(sys.argv[3])
+fmu, folder = sys.argv[1], sys.argv[2]
 extract(fmu, folder)
 md = read_model_description(folder)
 vr = {v.name: v.valueReference for v in md.modelVariables}
@@ -159,6 +162,11 @@ callbacks = fmi2CallbackFunctions()
 callbacks.logger = fmi2CallbackLoggerTYPE(logger)
 callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
 callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+"""
+
+
+URI_CHILD = CHILD_PRELUDE + r"""
+uris = json.loads(sys.argv[3])
 out = {}
 for uri in uris:
     slave = FMU2Slave(guid=md.guid, unzipDirectory=folder, modelIdentifier="AbsRig", instanceName="plant")
@@ -224,23 +232,7 @@ print(r["vehicle_speed"][0]); sys.stdout.flush(); os._exit(0)
     assert result.returncode != 0, result.stdout
 
 
-FATAL_CHILD = r"""
-import ctypes, gc, os, sys
-from fmpy import read_model_description, extract, calloc, free
-from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE,
-                       fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE)
-fmu, folder = sys.argv[1], sys.argv[2]
-extract(fmu, folder)
-md = read_model_description(folder)
-vr = {v.name: v.valueReference for v in md.modelVariables}
-log = []
-def logger(env, name, status, category, message):
-    log.append(message.decode(errors="replace"))
-callbacks = fmi2CallbackFunctions()
-callbacks.logger = fmi2CallbackLoggerTYPE(logger)
-callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+FATAL_CHILD = CHILD_PRELUDE + r"""
 def status(call, *args):
     try:
         call(*args)
