@@ -1,6 +1,7 @@
 """The ``abs-cosim`` command line: one ``main()`` with sub-commands, imports done per command.
 
-Exit codes: 0 success; 1 a simulation that failed (results up to the failure are still written);
+Exit codes: 0 success; 1 a simulation that failed (results up to the failure go to
+``<output>.failed<suffix>``, the output itself is untouched);
 2 a usage or input error (one line on stderr, no traceback unless ``--debug``); ``validate`` exits
 with the number of problems it found; 130 after Ctrl-C and 143 after SIGTERM (a run stops between
 two steps, its rows so far go to ``<output>.interrupted<suffix>``, the output itself is untouched).
@@ -256,6 +257,8 @@ def cmd_run(args) -> int:
             return _interrupted_run(stop, csv_out)
         finally:
             progress.done()
+    if result.error:   # the rows up to the failure go beside the outputs, never over them
+        csv_out, png_out = (failed_path(csv_out) if csv_out else None), (failed_path(png_out) if png_out else None)
     if len(result.data) and csv_out:
         _atomic_write(csv_out, result.write_csv)
         print(f"wrote {csv_out} ({len(result.data)} rows, {len(result.data.dtype.names)} columns)")
@@ -278,6 +281,12 @@ def cmd_run(args) -> int:
     except (KeyError, ValueError):
         pass  # a system without the plant/controller signals the metrics need
     return 0
+
+
+def failed_path(out: Path) -> Path:
+    """Where the rows of a run whose FMU failed go: beside ``out``, never over it (``results.csv`` ->
+    ``results.failed.csv``)."""
+    return out.with_name(f"{out.stem}.failed{out.suffix}")
 
 
 def interrupted_path(out: Path) -> Path:
@@ -469,7 +478,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--stop-time", type=float, help="[s] upper bound of the run (default: the SSD's, 10 s); "
                    "the run ends when the car stops")
     p.add_argument("--step", type=float, help="[s] communication step (default: the SSD's, 1 ms)")
-    p.add_argument("-o", "--output", help="results CSV (time first, columns component.variable)")
+    p.add_argument("-o", "--output", help="results CSV (time first, columns component.variable); a failed or interrupted run writes its rows to OUTPUT.failed.csv / OUTPUT.interrupted.csv instead")
     p.add_argument("--plot", help="PNG of slip, reference, speeds and torque over time")
 
     p = add("export", cmd_export, "export a system as one co-simulation FMU (fmpy container FMU)")

@@ -132,16 +132,20 @@ def test_run_from_an_ssp_path_with_gauss_seidel():
     assert p.stdout.startswith("smc-velocity: gauss-seidel")
 
 
-def test_failure_after_the_start_writes_the_rows_and_exits_1(tmp_path):
+def test_failure_after_the_start_writes_the_rows_beside_the_output_and_exits_1(tmp_path):
     """Ts = 2 ms: the controller FMU holds over the first 1 ms step (shorter than a sample, as a last
-    step would be: fmus/abs_cosim_fmi.py) and refuses the second; the rows of t = 0 and 1 ms are written."""
+    step would be: fmus/abs_cosim_fmi.py) and refuses the second; the rows of t = 0 and 1 ms go to
+    out.failed.csv, and the previous out.csv is left as it was."""
     out = tmp_path / "out.csv"
+    out.write_text("previous results\n")
     p = cli("run", "--param", "controller.Ts=0.002", "-o", out)
     assert p.returncode == 1
     assert "Traceback" not in p.stderr
     line, = p.stderr.strip().splitlines()
     assert "controller" in line and "fmi2Discard" in line and "t = 0.001 s" in line and "Ts = 0.002 s" in line
-    header, values = read_csv(out)
+    assert out.read_text() == "previous results\n"
+    assert f"wrote {tmp_path / 'out.failed.csv'} (2 rows" in p.stdout
+    header, values = read_csv(tmp_path / "out.failed.csv")
     assert header[0] == "time" and values.shape[0] == 2
 
 
