@@ -54,7 +54,10 @@ def _simulate(system, algorithm, parameters, stop_time, step, progress, stop_whe
         for name, path in system.components.items():
             if interrupts.pending() is not None:
                 raise interrupts.Interrupted(interrupts.pending())
-            slaves[name] = FmuSlave(path, name)
+            try:
+                slaves[name] = FmuSlave(path, name)
+            except ValueError as error:     # name the archive member, not the temporary folder
+                raise ValueError(str(error).replace(str(path), system.describe(path))) from None
         return run_slaves(slaves, system, algorithm, parameters, stop_time, step, progress, stop_when)
     finally:
         for slave in slaves.values():

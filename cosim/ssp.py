@@ -239,6 +239,17 @@ class SystemDescription:
     stop_time: float = scenario.STOP_TIME
     folder: Path | None = None
     _tmp: str | None = field(default=None, repr=False)
+    archive: Path | None = None              # the .ssp it was unpacked from
+
+    def describe(self, path: Path) -> str:
+        """``path`` as a user knows it: ``system.ssp:resources/AbsRig.fmu`` for a file unpacked from
+        the archive (the temporary folder means nothing to them), else the path itself."""
+        if self.archive is not None and self._tmp:
+            try:
+                return f"{self.archive}:{Path(path).relative_to(self._tmp).as_posix()}"
+            except ValueError:
+                pass
+        return str(path)
 
     def __enter__(self) -> "SystemDescription":
         return self
@@ -430,7 +441,7 @@ def _read_system(path: Path, folder: Path, fmu_dir: Path | None, tmp: str | None
     if not (math.isfinite(step) and step > 0):
         raise SspError(f"{ssd}: step = {step!r} is not allowed: the communication step must be > 0 s")
     return SystemDescription(_system_name(root.get("name")), components, connections, parameters, step, start_time,
-                             stop_time, folder, tmp)
+                             stop_time, folder, tmp, path if archive else None)
 
 
 # -- packing ------------------------------------------------------------------------------------

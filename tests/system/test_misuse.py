@@ -139,6 +139,16 @@ BROKEN = {
 }
 
 
+def test_a_broken_fmu_is_named_as_the_archive_member(cli, packed, tmp_path):
+    """The error names ``broken.ssp:resources/AbsRig.fmu`` and the component, not the temporary folder
+    the archive was unpacked into."""
+    ssp = repack(variant(packed, tmp_path / "system", BROKEN["broken-fmu"][0]), tmp_path / "broken.ssp")
+    p = cli("run", ssp)
+    assert p.returncode == 2, p.stderr
+    one_error_line(p, f"plant: {ssp}:resources/AbsRig.fmu is not a valid FMU")
+    assert "abs-cosim-ssp-" not in p.stderr
+
+
 def repack(folder: Path, out: Path) -> Path:
     with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zf:
         for path in sorted(folder.rglob("*")):
