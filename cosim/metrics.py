@@ -15,6 +15,10 @@ Every metric reads the true slip ``plant.slip`` (not the noisy measurement) and 
 :func:`speed_reached` gives the time and distance at which the car first reaches a stated speed
 (:data:`LOW_SPEED`): a stopping time and distance that the standstill regularisation of the rig model
 cannot touch (the rig's slip and friction fade out only below its v_eps, 1 m/s by default).
+
+:func:`tracking_metrics` measures how the slip follows the reference (:data:`TRACKING_COLUMNS`:
+convergence time, transient overshoot, steady-state error and fluctuation, the fraction of time
+within the band, ...): the report's claims and the sweeps read them.
 """
 from __future__ import annotations
 
@@ -123,3 +127,71 @@ def table(rows: dict[str, Metrics]) -> str:
         cells = [fmt.format(getattr(rows[n], key)) for n in names]
         lines.append(f"{label} [{unit}]".ljust(width) + "".join(v.rjust(c) for v, c in zip(cells, cols)))
     return "\n".join(lines)
+
+
+# -- tracking of the reference (the report's and the sweeps' metrics beyond compute()) ----------
+#: The initial transient excluded from the tracking metrics and the window of the transient
+#: overshoot [s] (about 4x the PID's rise time to the settling band).
+TRANSIENT = 0.3
+#: Metrics of :func:`tracking_metrics`: name -> (label, unit, format).
+TRACKING_COLUMNS: dict[str, tuple[str, str, str]] = {
+    "reach_time": (f"convergence time (first |e| < {SETTLING_BAND})", "s", "{:.3f}"),
+    "transient_overshoot": (f"transient overshoot (first {TRANSIENT:g} s)", "-", "{:.4f}"),
+    "late_mean_error": ("steady-state error (mean e, 2nd half of ABS on)", "-", "{:+.4f}"),
+    "late_std": ("fluctuation (std e, 2nd half of ABS on)", "-", "{:.4f}"),
+    "tracking_fraction": (f"time within ±{SETTLING_BAND} after {TRANSIENT:g} s", "-", "{:.3f}"),
+    "error_p90": (f"90th percentile of |e| after {TRANSIENT:g} s", "-", "{:.4f}"),
+    "max_slip_active": ("largest slip while ABS on", "-", "{:.3f}"),
+    "noise_std": ("std of the slip measurement noise", "-", "{:.4f}"),
+    "time_to_low_speed": (f"stopping time to {LOW_SPEED:g} m/s", "s", "{:.3f}"),
+    "distance_to_low_speed": (f"stopping distance to {LOW_SPEED:g} m/s", "m", "{:.3f}"),
+}
+
+
+def active_until_stop(data: np.ndarray) -> np.ndarray:
+    """controller.abs_active, false from the row after :func:`stop_row` on."""
+    active = data["controller.abs_active"].astype(bool).copy()
+    active[stop_row(data) + 1:] = False
+    return active
+
+
+def tracking_metrics(data: np.ndarray, band: float = SETTLING_BAND) -> dict[str, float]:
+    """The metrics of :data:`TRACKING_COLUMNS` of one run (true slip, while the ABS is active).
+
+    * reach_time: from the start of braking to the first active sample with |e| < band (NaN: never);
+    * transient_overshoot: max(e, 0) over the active samples of the first TRANSIENT seconds;
+    * late_mean_error, late_std: mean and std of e over the second half (in time) of the ABS-active
+      interval - the steady-state error and the fluctuation about it;
+    * tracking_fraction: the fraction of active samples after TRANSIENT with |e| <= band;
+    * error_p90: the 90th percentile of |e| over the same samples (the band the slip keeps 90 % of
+      that time: the tracking criterion holds iff error_p90 <= band, up to ties);
+    * max_slip_active: the largest slip while active (a locked wheel shows as ~1);
+    * noise_std: std of slip_measured - slip over the run;
+    * time_to_low_speed, distance_to_low_speed: :func:`speed_reached` at LOW_SPEED (the
+      stop measured where the standstill regularisation cannot reach it).
+    """
+    t = data["time"]
+    end = stop_row(data)
+    slip = data["plant.slip"]
+    e = slip - data["reference.slip_ref"]
+    out = dict.fromkeys(TRACKING_COLUMNS, math.nan)
+    out["noise_std"] = float(np.std(data["plant.slip_measured"][: end + 1] - slip[: end + 1]))
+    out["time_to_low_speed"], out["distance_to_low_speed"] = speed_reached(data, LOW_SPEED)
+    idx = np.flatnonzero(active_until_stop(data))
+    if len(idx) == 0:
+        return out
+    t0 = t[0]
+    ta, ea = t[idx], e[idx]
+    inside = np.flatnonzero(np.abs(ea) < band)
+    out["reach_time"] = float(ta[inside[0]] - t0) if len(inside) else math.nan
+    early = ta - t0 <= TRANSIENT
+    out["transient_overshoot"] = float(max(ea[early].max(), 0.0)) if early.any() else 0.0
+    late = ta >= ta[0] + 0.5 * (ta[-1] - ta[0])
+    out["late_mean_error"] = float(ea[late].mean())
+    out["late_std"] = float(ea[late].std())
+    after = ta - t0 >= TRANSIENT
+    if after.any():
+        out["tracking_fraction"] = float(np.mean(np.abs(ea[after]) <= band))
+        out["error_p90"] = float(np.percentile(np.abs(ea[after]), 90.0))
+    out["max_slip_active"] = float(slip[idx].max())
+    return out

@@ -40,8 +40,8 @@ VMIN: float = V_MIN                                                # the ABS swi
 #: Upper bound of every run [s]; runs end when the car is at rest (plant.stopped).
 STOP_TIME = 30.0
 #: The initial transient excluded from the tracking criterion and the window of the transient
-#: overshoot [s] (about 4x the PID's rise time to the settling band).
-TRANSIENT = 0.3
+#: overshoot [s] (:data:`cosim.metrics.TRANSIENT`).
+TRANSIENT = _metrics.TRANSIENT
 #: Band of the tracking criterion and of the convergence ("reach") time: the settling band of
 #: :mod:`cosim.metrics` (0.02, 10 % of the paper's reference slip 0.2).
 BAND = _metrics.SETTLING_BAND
@@ -129,19 +129,8 @@ PROBE_ROADS = ("wet", "ice")
 CONTROL_DELTA_FACTOR = 0.5
 CONTROL_DELTA: float = CONTROL_DELTA_FACTOR * registry.controller("smc").parameters["delta"].value
 
-#: The report's metrics beyond cosim.metrics: name -> (label, unit, format).
-EXTRA_COLUMNS: dict[str, tuple[str, str, str]] = {
-    "reach_time": (f"convergence time (first |e| < {BAND})", "s", "{:.3f}"),
-    "transient_overshoot": (f"transient overshoot (first {TRANSIENT:g} s)", "-", "{:.4f}"),
-    "late_mean_error": ("steady-state error (mean e, 2nd half of ABS on)", "-", "{:+.4f}"),
-    "late_std": ("fluctuation (std e, 2nd half of ABS on)", "-", "{:.4f}"),
-    "tracking_fraction": (f"time within ±{BAND} after {TRANSIENT:g} s", "-", "{:.3f}"),
-    "error_p90": (f"90th percentile of |e| after {TRANSIENT:g} s", "-", "{:.4f}"),
-    "max_slip_active": ("largest slip while ABS on", "-", "{:.3f}"),
-    "noise_std": ("std of the slip measurement noise", "-", "{:.4f}"),
-    "time_to_low_speed": (f"stopping time to {_metrics.LOW_SPEED:g} m/s", "s", "{:.3f}"),
-    "distance_to_low_speed": (f"stopping distance to {_metrics.LOW_SPEED:g} m/s", "m", "{:.3f}"),
-}
+#: The report's metrics beyond cosim.metrics.compute: name -> (label, unit, format).
+EXTRA_COLUMNS: dict[str, tuple[str, str, str]] = _metrics.TRACKING_COLUMNS
 LOW_SPEED: float = _metrics.LOW_SPEED
 
 

@@ -13,59 +13,14 @@ from typing import Any
 import numpy as np
 
 from .. import metrics as _metrics
-from .config import (BAND, CONTROL_DELTA, DEFAULT_H, DEFAULT_N, EXTRA_COLUMNS, GAUSS_SEIDEL, LOCKED,
-                     LOCKED_V_MIN, LOW_SPEED, MAIN_READING, NOISE_READINGS, PROBE_ROADS, READINGS, ROADS, STOP_TIME,
-                     SYSTEM_NAMES, TRANSIENT, reading_params)
+from .config import (CONTROL_DELTA, DEFAULT_H, DEFAULT_N, GAUSS_SEIDEL, LOCKED, LOCKED_V_MIN, MAIN_READING,
+                     NOISE_READINGS, PROBE_ROADS, READINGS, ROADS, STOP_TIME, SYSTEM_NAMES, reading_params)
 
 
 # -- metrics of one run -------------------------------------------------------------------------
-def active_until_stop(data: np.ndarray) -> np.ndarray:
-    """controller.abs_active, false from the row after :func:`cosim.metrics.stop_row` on."""
-    active = data["controller.abs_active"].astype(bool).copy()
-    active[_metrics.stop_row(data) + 1:] = False
-    return active
-
-
-def extra_metrics(data: np.ndarray, band: float = BAND) -> dict[str, float]:
-    """The metrics of :data:`EXTRA_COLUMNS` of one run (true slip, while the ABS is active).
-
-    * reach_time: from the start of braking to the first active sample with |e| < band (NaN: never);
-    * transient_overshoot: max(e, 0) over the active samples of the first TRANSIENT seconds;
-    * late_mean_error, late_std: mean and std of e over the second half (in time) of the ABS-active
-      interval - the steady-state error and the fluctuation about it;
-    * tracking_fraction: the fraction of active samples after TRANSIENT with |e| <= band;
-    * error_p90: the 90th percentile of |e| over the same samples (the band the slip keeps 90 % of
-      that time: the tracking criterion holds iff error_p90 <= band, up to ties);
-    * max_slip_active: the largest slip while active (a locked wheel shows as ~1);
-    * noise_std: std of slip_measured - slip over the run;
-    * time_to_low_speed, distance_to_low_speed: :func:`cosim.metrics.speed_reached` at LOW_SPEED (the
-      stop measured where the standstill regularisation cannot reach it).
-    """
-    t = data["time"]
-    end = _metrics.stop_row(data)
-    slip = data["plant.slip"]
-    e = slip - data["reference.slip_ref"]
-    out = dict.fromkeys(EXTRA_COLUMNS, math.nan)
-    out["noise_std"] = float(np.std(data["plant.slip_measured"][: end + 1] - slip[: end + 1]))
-    out["time_to_low_speed"], out["distance_to_low_speed"] = _metrics.speed_reached(data, LOW_SPEED)
-    idx = np.flatnonzero(active_until_stop(data))
-    if len(idx) == 0:
-        return out
-    t0 = t[0]
-    ta, ea = t[idx], e[idx]
-    inside = np.flatnonzero(np.abs(ea) < band)
-    out["reach_time"] = float(ta[inside[0]] - t0) if len(inside) else math.nan
-    early = ta - t0 <= TRANSIENT
-    out["transient_overshoot"] = float(max(ea[early].max(), 0.0)) if early.any() else 0.0
-    late = ta >= ta[0] + 0.5 * (ta[-1] - ta[0])
-    out["late_mean_error"] = float(ea[late].mean())
-    out["late_std"] = float(ea[late].std())
-    after = ta - t0 >= TRANSIENT
-    if after.any():
-        out["tracking_fraction"] = float(np.mean(np.abs(ea[after]) <= band))
-        out["error_p90"] = float(np.percentile(np.abs(ea[after]), 90.0))
-    out["max_slip_active"] = float(slip[idx].max())
-    return out
+#: The report's metrics beyond compute() live in cosim.metrics (the sweeps keep them too).
+active_until_stop = _metrics.active_until_stop
+extra_metrics = _metrics.tracking_metrics
 
 
 def run_metrics(data: np.ndarray) -> dict[str, float]:

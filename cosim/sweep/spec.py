@@ -70,10 +70,9 @@ class SpecError(ValueError):
 
 
 def metric_names() -> dict[str, str]:
-    """Every metric a sweep can keep: cosim.metrics, then the report's extra metrics."""
-    from ..report.config import EXTRA_COLUMNS
-
-    return {**{k: "cosim.metrics" for k in _metrics.COLUMNS}, **{k: "report" for k in EXTRA_COLUMNS}}
+    """Every metric a sweep can keep: cosim.metrics.compute's, then its tracking metrics."""
+    return {**{k: "cosim.metrics" for k in _metrics.COLUMNS},
+            **{k: "cosim.metrics.tracking_metrics" for k in _metrics.TRACKING_COLUMNS}}
 
 
 @dataclass(frozen=True)

@@ -106,16 +106,14 @@ def _one_line(text: str) -> str:
 
 
 def measure(data, names) -> dict[str, float]:
-    """The metrics ``names`` of one run (cosim.metrics, and the report's extra metrics if asked)."""
+    """The metrics ``names`` of one run (cosim.metrics.compute, and its tracking metrics if asked)."""
     from .. import metrics as _metrics
 
     out = dict.fromkeys(names, math.nan)
     base = _metrics.compute(data).as_dict()
     out.update({k: v for k, v in base.items() if k in out})
     if set(names) - set(base):
-        from ..report.experiment import extra_metrics
-
-        out.update({k: v for k, v in extra_metrics(data).items() if k in out})
+        out.update({k: v for k, v in _metrics.tracking_metrics(data).items() if k in out})
     return out
 
 
