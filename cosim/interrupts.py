@@ -135,3 +135,13 @@ def handles(pid: int, signum: int) -> bool:
     except OSError:
         pass
     return False
+
+
+def wait_until_handled(proc, signum: int, timeout: float = 60.0) -> None:
+    """Wait until the child ``proc`` (a ``subprocess.Popen``) handles ``signum`` (:func:`handles`), has
+    ended, or ``timeout`` seconds have passed."""
+    import time
+
+    started = time.perf_counter()
+    while not handles(proc.pid, signum) and proc.poll() is None and time.perf_counter() - started < timeout:
+        time.sleep(0.002)

@@ -86,7 +86,7 @@ def interrupts(r: Runner, tries: int) -> list[tuple]:
     if p.returncode:
         return [("interrupts", "reference run", 1, f"failed: {p.stderr.strip()}", False)]
     reference = out.read_bytes()
-    from cosim.interrupts import handles
+    from cosim.interrupts import wait_until_handled
 
     rows = []
     rng = random.Random(0)
@@ -97,9 +97,7 @@ def interrupts(r: Runner, tries: int) -> list[tuple]:
             interrupted = out.with_name("results.interrupted.csv")
             interrupted.unlink(missing_ok=True)
             q = r.popen(*run)
-            started = time.perf_counter()    # signalled once the CLI handles signals (cosim.interrupts.handles)
-            while not handles(q.pid, signal.SIGTERM) and q.poll() is None and time.perf_counter() - started < 60:
-                time.sleep(0.002)
+            wait_until_handled(q, signal.SIGTERM)    # signalled once the CLI handles signals
             try:
                 q.wait(timeout=rng.uniform(0.0, max(duration, 0.3)))
             except subprocess.TimeoutExpired:

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import pytest
 
-from cosim.interrupts import handles
+from cosim.interrupts import wait_until_handled
 
 ROOT = Path(__file__).resolve().parents[2]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT), "OPENBLAS_NUM_THREADS": "1"}
@@ -66,9 +66,7 @@ def test_a_signal_during_run_stops_cleanly_and_keeps_the_previous_output(referen
         partial.unlink(missing_ok=True)
         before = digest(out)
         p = run_cli(*RUN, "-o", out)
-        started = time.perf_counter()
-        while not handles(p.pid, signal.SIGTERM) and p.poll() is None and time.perf_counter() - started < 60:
-            time.sleep(0.002)
+        wait_until_handled(p, signal.SIGTERM)
         try:
             p.wait(timeout=rng.uniform(0.0, max(duration, 0.3)))
         except subprocess.TimeoutExpired:
