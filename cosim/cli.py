@@ -532,7 +532,13 @@ def main(argv: list[str] | None = None) -> int:
         if not getattr(args, "func", None):
             ap.print_help()
             return 2
-        return args.func(args)
+        code = args.func(args)
+        from cosim.interrupts import swallowed
+
+        if swallowed() is not None:     # a signal Python ignored where it landed: still an interrupt
+            print("abs-cosim: interrupted", file=sys.stderr)
+            return 128 + swallowed()
+        return code
     except BrokenPipeError:              # "abs-cosim run | head -1": the reader has gone, nothing to say
         _silence_stdout()
         return 0

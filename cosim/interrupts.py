@@ -12,12 +12,19 @@ callers that know nothing of this see what they would have seen without it, only
 A third signal while one is pending gives up waiting (an FMU that hangs in a call): the previous
 handlers are restored and the signal is delivered to them at once.
 
+The command line's handlers raise :class:`Interrupted` at once; when that lands where Python ignores
+exceptions (a weakref callback or ``__del__``, e.g. importlib's module-lock clean-up) it would only
+print "Exception ignored in ..." and be lost: the command line's ``sys.unraisablehook`` keeps it
+quiet and remembers it (:func:`swallowed`), the next :func:`hold` raises it on entry, and the command
+line ends with the signal's exit code.
+
 Handlers can only be installed in the main thread; elsewhere :func:`hold` does nothing (signals are
 delivered to the main thread only). A signal whose previous handler was ``SIG_IGN`` stays ignored.
 """
 from __future__ import annotations
 
 import signal
+import sys
 import threading
 from contextlib import contextmanager
 from typing import Any, Iterator
@@ -29,6 +36,7 @@ _pending: int | None = None
 _count = 0
 _previous: dict[int, Any] = {}
 _received: int | None = None
+_swallowed: int | None = None
 
 
 class Interrupted(KeyboardInterrupt):
@@ -72,10 +80,13 @@ def _restore() -> None:
 def hold() -> Iterator[None]:
     """Defer SIGINT and SIGTERM for the duration (re-entrant); raise :class:`Interrupted` at the end of
     the outermost one if a signal came meanwhile (unless an :class:`Interrupted` is already raised)."""
-    global _depth, _pending, _count
+    global _depth, _pending, _count, _swallowed
     if threading.current_thread() is not threading.main_thread():
         yield
         return
+    if _depth == 0 and _swallowed is not None:     # an interrupt Python ignored: act on it now
+        signum, _swallowed = _swallowed, None
+        raise Interrupted(signum)
     if _depth == 0:
         for signum in SIGNALS:
             previous = signal.getsignal(signum)
@@ -97,6 +108,12 @@ def hold() -> Iterator[None]:
             signum, _pending, _count = _pending, None, 0
             if signum is not None and not raised:
                 raise Interrupted(signum)
+
+
+def swallowed() -> int | None:
+    """A signal whose :class:`Interrupted` Python ignored (raised inside a weakref callback or a
+    ``__del__``) and nothing has acted on yet, or None."""
+    return _swallowed
 
 
 def received() -> int | None:
@@ -121,6 +138,18 @@ def install_command_line_handlers() -> None:
     for signum in SIGNALS:
         if signal.getsignal(signum) in (signal.SIG_DFL, signal.default_int_handler):
             signal.signal(signum, raise_interrupted)
+    if getattr(sys.unraisablehook, "__module__", None) != __name__:
+        previous = sys.unraisablehook
+
+        def unraisable(info):
+            global _swallowed
+            if isinstance(info.exc_value, Interrupted):   # not lost, not a traceback: acted on later
+                if _swallowed is None:
+                    _swallowed = info.exc_value.signum
+                return
+            previous(info)
+
+        sys.unraisablehook = unraisable
 
 
 def handles(pid: int, signum: int) -> bool:
