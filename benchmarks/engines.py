@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import shutil
 import statistics
 import sys
 import tempfile
@@ -173,6 +174,7 @@ def run_container_loop(fmu: Path, steps: int):
     wall = time.perf_counter() - t1
     slave.terminate()
     slave.freeInstance()
+    shutil.rmtree(folder, ignore_errors=True)
     data = np.array(rows, dtype=[("time", np.float64)] + [(v.name, np.float64) for v in reals])
     return wall, steps, data, t1 - t0
 

@@ -258,7 +258,7 @@ def cmd_run(args) -> int:
         finally:
             progress.done()
     if result.error:   # the rows up to the failure go beside the outputs, never over them
-        csv_out, png_out = (failed_path(csv_out) if csv_out else None), (failed_path(png_out) if png_out else None)
+        csv_out, png_out = (beside(csv_out, "failed") if csv_out else None), (beside(png_out, "failed") if png_out else None)
     if len(result.data) and csv_out:
         _atomic_write(csv_out, result.write_csv)
         print(f"wrote {csv_out} ({len(result.data)} rows, {len(result.data.dtype.names)} columns)")
@@ -283,27 +283,21 @@ def cmd_run(args) -> int:
     return 0
 
 
-def failed_path(out: Path) -> Path:
-    """Where the rows of a run whose FMU failed go: beside ``out``, never over it (``results.csv`` ->
-    ``results.failed.csv``)."""
-    return out.with_name(f"{out.stem}.failed{out.suffix}")
-
-
-def interrupted_path(out: Path) -> Path:
-    """Where the rows of an interrupted run go: beside ``out``, never over it (``results.csv`` ->
-    ``results.interrupted.csv``)."""
-    return out.with_name(f"{out.stem}.interrupted{out.suffix}")
+def beside(out: Path, tag: str) -> Path:
+    """Where the rows of a run that failed (``tag`` "failed") or was interrupted ("interrupted") go:
+    beside ``out``, never over it (``results.csv`` -> ``results.failed.csv``)."""
+    return out.with_name(f"{out.stem}.{tag}{out.suffix}")
 
 
 def _interrupted_run(stop, csv_out: Path | None) -> int:
     """A run stopped by SIGINT/SIGTERM between two steps: the FMUs are already freed; the rows so far
-    go to :func:`interrupted_path`, the output itself is left as it was."""
+    go :func:`beside` it (``.interrupted``), the output itself is left as it was."""
     import signal
 
     result = stop.result
     where = ""
     if result is not None and len(result.data) and csv_out:
-        partial = interrupted_path(csv_out)
+        partial = beside(csv_out, "interrupted")
         try:
             _atomic_write(partial, result.write_csv)
             where = f"; the {len(result.data)} rows so far are in {partial} ({csv_out} is unchanged)"

@@ -195,6 +195,8 @@ class CoreSlave(Fmi2Slave):
         self._dirty = False
         self._initializing = False     # in Initialization Mode
         self._stale = False            # a parameter was set there since the core was built
+        self._next_point: float | None = None   # where the next communication step must start
+        self._last_step = 0.0
         for var in self.VARIABLES:
             self._declare(var)
         self._tables()
@@ -386,10 +388,6 @@ class CoreSlave(Fmi2Slave):
         if step_size == 0.0:
             # FMI 2.0 allows a zero-length step: nothing changes
             return True
-        if not (step_size > 0.0 and math.isfinite(step_size)):
-            self.log(f"{type(self).__name__} refused the step at t = {current_time:.6g} s: step = "
-                     f"{step_size!r} is not allowed: must be a finite number >= 0 s", Fmi2Status.error)
-            return False
         try:
             self.check_step(current_time, step_size)
             self.advance(current_time, step_size)
@@ -422,7 +420,7 @@ class CoreSlave(Fmi2Slave):
             raise ValueError(f"communication step {step_size!r} is not allowed: must be a finite number >= 0 s")
         if not math.isfinite(current_time):
             raise ValueError(f"communication point {current_time!r} is not allowed: must be finite")
-        expected = getattr(self, "_next_point", None)
+        expected = self._next_point
         if expected is not None:
             tolerance = self.TIME_TOLERANCE * self._last_step + 4 * sys.float_info.epsilon * abs(expected)
             if abs(current_time - expected) > tolerance:

@@ -106,11 +106,13 @@ def stepping_time(ssp_path: str | Path, steps: int, parameter_set: str | None = 
     """Seconds ecos takes for ``steps`` steps of the ``.ssp`` in one ``step(steps)`` call after ``init``,
     nothing read in between (ecos's own floor, for benchmarks: :func:`simulate` reads every output
     through ecospy after every step, which costs more than the step)."""
+    with read_system(ssp_path) as system:      # only its step (an archive's unpacked copy is removed)
+        step = system.step
     with tempfile.TemporaryDirectory(prefix="abs-cosim-ecos-") as tmp:
         job = Path(tmp) / "job.json"
         out = Path(tmp) / "time.json"
         job.write_text(json.dumps({"mode": "time", "ssp": str(Path(ssp_path).resolve()), "steps": int(steps),
-                                   "step": read_system(ssp_path).step, "parameter_set": parameter_set,
+                                   "step": step, "parameter_set": parameter_set,
                                    "out": str(out)}))
         proc = subprocess.run([sys.executable, "-m", "cosim.engines.ecos", str(job)], capture_output=True,
                               text=True, timeout=timeout, env=os.environ.copy())
