@@ -22,7 +22,7 @@ initialization) is measured for the master with fresh instances and with instanc
 Gauss-Seidel (the exported signals).
 
     python benchmarks/engines.py [--repeat 5] [--controllers gsmc,pid] [--skip ecos,libcosim]
-                                 [--write-readme] [--memory N] [--profile]
+                                 [--write-docs] [--memory N] [--profile]
 """
 from __future__ import annotations
 
@@ -47,8 +47,10 @@ from cosim.engines.core_loop import run as core_run  # noqa: E402
 from cosim.paths import SSP_DIR  # noqa: E402
 
 ENGINES = ("core J", "core GS", "master J", "master GS", "ecos", "ecos step(n)", "libcosim", "container sim", "container loop")
-README_BEGIN = "<!-- speed table: benchmarks/engines.py --write-readme -->"
-README_END = "<!-- end of speed table -->"
+TABLE_BEGIN = "<!-- speed table: benchmarks/engines.py --write-docs -->"
+TABLE_END = "<!-- end of speed table -->"
+#: the page whose speed table ``--write-docs`` replaces
+PERFORMANCE_PAGE = ROOT / "docs" / "PERFORMANCE.md"
 
 
 def machine() -> str:
@@ -297,14 +299,14 @@ def table(results: dict[str, dict]) -> str:
     return "\n".join(lines)
 
 
-def write_readme(text: str) -> None:
-    path = ROOT / "README.md"
-    readme = path.read_text()
-    if README_BEGIN not in readme or README_END not in readme:
-        raise SystemExit(f"README.md has no {README_BEGIN!r} ... {README_END!r} block")
-    head, rest = readme.split(README_BEGIN, 1)
-    _, tail = rest.split(README_END, 1)
-    path.write_text(head + README_BEGIN + "\n" + text + "\n" + README_END + tail)
+def write_table(text: str, path: Path = PERFORMANCE_PAGE) -> None:
+    """Replace the speed table between the markers of ``path`` (docs/PERFORMANCE.md)."""
+    page = path.read_text()
+    if TABLE_BEGIN not in page or TABLE_END not in page:
+        raise SystemExit(f"{path} has no {TABLE_BEGIN!r} ... {TABLE_END!r} block")
+    head, rest = page.split(TABLE_BEGIN, 1)
+    _, tail = rest.split(TABLE_END, 1)
+    path.write_text(head + TABLE_BEGIN + "\n" + text + "\n" + TABLE_END + tail)
 
 
 def memory(runs: int, controller: str = "gsmc") -> str:
@@ -343,7 +345,7 @@ def main(argv=None) -> int:
     ap.add_argument("--controllers", default=",".join(registry.CONTROLLERS),
                     help=f"comma-separated, from {', '.join(registry.CONTROLLERS)}")
     ap.add_argument("--skip", default="", help="engines to leave out: ecos, libcosim, container")
-    ap.add_argument("--write-readme", action="store_true", help="replace the README's speed table")
+    ap.add_argument("--write-docs", action="store_true", help="replace the speed table of docs/PERFORMANCE.md")
     ap.add_argument("--memory", type=int, metavar="N", help="only: peak RSS of 1 and of N reused runs")
     ap.add_argument("--profile", action="store_true", help="only: cProfile of one GSMC master run")
     args = ap.parse_args(argv)
@@ -383,8 +385,8 @@ def main(argv=None) -> int:
         text += [f"* {c.upper()}: " + "; ".join(checks(res["data"]))]
     out = "\n".join(text)
     print(out)
-    if args.write_readme:
-        write_readme(out)
+    if args.write_docs:
+        write_table(out)
     return 0
 
 

@@ -1,7 +1,7 @@
 """Shared fixtures and the test tiers.
 
 Each folder of ``tests/`` is a tier with a marker of the same name (``unit``, ``fmu``, ``system``,
-``external``), so ``python -m pytest -m unit`` picks one; the README lists them.
+``external``), so ``python -m pytest -m unit`` picks one; docs/TESTING.md lists them.
 """
 from pathlib import Path
 
