@@ -58,12 +58,36 @@ class EcosResult:
     wall_time: float = 0.0
 
 
+#: The soname of oneTBB that ecospy's libecosc.so is linked against.
+TBB = "libtbb.so.12"
+
+
+def preload_tbb() -> None:
+    """Make ``libtbb.so.12`` loadable for ecospy: the system's (Debian's libtbb12) if there is one,
+    else the copy of the ``tbb`` wheel (the test extra), which pip puts in ``<venv>/lib``, a folder the
+    dynamic linker does not search; loading it globally first lets libecosc.so find it by soname."""
+    import ctypes
+
+    try:
+        ctypes.CDLL(TBB, mode=ctypes.RTLD_GLOBAL)
+        return
+    except OSError:
+        pass
+    for prefix in dict.fromkeys((sys.prefix, sys.base_prefix)):
+        candidate = Path(prefix) / "lib" / TBB
+        if candidate.exists():
+            ctypes.CDLL(str(candidate), mode=ctypes.RTLD_GLOBAL)
+            return
+
+
 def available() -> str | None:
     """None if ecospy can run here, else why not (the module or its ``libtbb`` is missing)."""
     try:
-        import ecospy  # noqa: F401  (loads libecosc.so, which needs Debian's libtbb12)
+        preload_tbb()
+        import ecospy  # noqa: F401  (loads libecosc.so, which needs libtbb.so.12)
     except (ImportError, OSError) as error:
-        return f"ecospy cannot be loaded: {error}"
+        return (f"ecospy cannot be loaded: {error} (the test extra installs ecospy and the tbb wheel "
+                "that provides libtbb.so.12)")
     return None
 
 
@@ -122,6 +146,7 @@ def stepping_time(ssp_path: str | Path, steps: int, parameter_set: str | None = 
 
 
 def _time_child(job: dict) -> None:
+    preload_tbb()
     from ecospy import EcosSimulation
     from ecospy.lib import EcosLib
 
@@ -142,6 +167,7 @@ def _child(job_path: str) -> None:
     job = json.loads(Path(job_path).read_text())
     if job.get("mode") == "time":
         _time_child(job)
+    preload_tbb()
     from ecospy import EcosSimulation
     from ecospy.lib import EcosLib
 

@@ -75,7 +75,7 @@ def ecos_engine():
 
     why = ecos.available()
     if why:
-        pytest.fail(f"{why}: .ci/run installs Debian's libtbb12 and the test extra ecospy==0.7.2")
+        pytest.fail(why)
     return ecos
 
 
