@@ -8,7 +8,7 @@ systems if needed, runs every braking simulation of the report through :func:`co
   (PID vs GPID, constant reference: slip, stopping distance), Fig. 8 (SMC vs GSMC, constant), Figs.
   9-10 (velocity-dependent reference), with the locked-wheel full brake (ABS off from t = 0) as the
   baseline of the stopping-distance figures; figures use noise seed 0;
-* the metrics of :mod:`cosim.metrics` plus the report's own (:data:`EXTRA_COLUMNS`) per controller
+* the metrics of :mod:`cosim.metrics` (:func:`config.columns`, the report's own included) per controller
   and reference over ``seeds`` noise seeds, mean +- standard deviation (CSV and Markdown), and every
   single run (``runs.csv``);
 * the paper's claims with a verdict each (``claims.csv``, ``claims.md``);
@@ -27,7 +27,22 @@ dies is replaced and its unfinished runs are repeated (at most :data:`MAX_RESTAR
 
 Modules: :mod:`.config` (criteria, readings, roads), :mod:`.experiment` (the runs), :mod:`.pool`
 (the worker processes, on Dask), :mod:`.analysis` (claims, verdicts, statistics), :mod:`.figures`,
-:mod:`.tables`, :mod:`.prose` and :mod:`.markdown` (REPORT.md, one function per section).
+:mod:`.tables`, and REPORT.md: :mod:`.markdown` (the list of sections), :mod:`.context` (the analysis
+the sections share), :mod:`.sections` (each section's numbers) and :mod:`.templates` (its words, the
+Markdown files of ``templates/``).
+
+Adding a section to REPORT.md takes three things:
+
+1. a function ``my_section_fields(report: Context) -> dict`` in :mod:`.sections` that computes every
+   number and choice the text needs (from ``report.runs``, ``report.claims``, ... of
+   :class:`.context.Context`); runs of its own are jobs in :func:`.experiment.make_jobs`;
+2. a template ``templates/my_section.md``: Markdown with ``{{ field }}``, ``{{ x|fmt(".3f") }}``,
+   ``{% if %}`` and ``{% for %}`` (the line rules are in :mod:`.templates`; the model constants of
+   :data:`.templates.CONSTANTS` and ``links`` to the report's files are always there), ending with a
+   blank line;
+3. one line ``Section("my_section", S.my_section_fields)`` at its place in :data:`.markdown.SECTIONS`.
+
+``tests/system/test_report.py`` then checks that the template types in no number.
 """
 from __future__ import annotations
 
@@ -40,17 +55,17 @@ from .analysis import (Claim, cell, claims, control_experiment, evidence, fmt_st
                        recommend, robustness, stats, v_eps_evidence)
 from .config import (GRID_H, GRID_N, QUICK_GRID_H, QUICK_GRID_N, QUICK_ROBUST_SEEDS, ROADS, ROBUST_SEEDS, columns,
                      sigma)
-from .experiment import (Job, Outcome, Runs, Settings, best_cell_jobs, extra_metrics, make_jobs, prefix,
-                         prepare_systems, run_metrics)
+from .experiment import Job, Outcome, Runs, Settings, best_cell_jobs, make_jobs, prefix, prepare_systems, run_metrics
 from .figures import FIGURES, write_figures
 from .markdown import SECTIONS, render, write_markdown
-from .pool import Progress, duration as _duration, pool_map, run_jobs, session
-from .tables import TABLES, claims_markdown, metrics_markdown, metrics_section, noise_markdown, write_tables
+from ..sweep.progress import Progress, duration
+from .pool import pool_map, run_jobs, session
+from .tables import TABLES, claims_markdown, metrics_markdown, noise_markdown, write_tables
 
 __all__ = ["main_report", "Claim", "Job", "Outcome", "Runs", "Settings", "Progress", "FIGURES", "TABLES",
            "SECTIONS", "best_cell_jobs", "cell", "claims", "claims_markdown", "columns", "control_experiment",
-           "evidence", "extra_metrics", "fmt_stats", "grid_array", "make_jobs", "metrics_markdown",
-           "metrics_section", "noise_fit", "noise_markdown", "pool_map", "prefix", "prepare_systems",
+           "evidence", "fmt_stats", "grid_array", "make_jobs", "metrics_markdown",
+           "noise_fit", "noise_markdown", "pool_map", "prefix", "prepare_systems",
            "recommend", "render", "robustness", "v_eps_evidence",
            "run_jobs", "run_metrics", "sigma", "stats", "write_figures",
            "write_markdown", "write_tables"]
@@ -126,5 +141,5 @@ def main_report(out_dir: str | Path = "docs/report", seeds: int = 20, quick: boo
     write_markdown(md_path, out, runs, s, figures, tables, {"simulation": sim_time, "total": total,
                                                             "workers": workers, "runs": len(outcomes)})
     bar.message(f"abs-cosim report: wrote {md_path} and {len(figures) + len(tables)} files in {out} "
-                f"({_duration(total)})")
+                f"({duration(total)})")
     return md_path

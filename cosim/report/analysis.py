@@ -8,10 +8,13 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from controllers.parameters import V_MIN
+
 from .. import metrics as _metrics
-from .config import (BAND, CONSISTENT, CONTROLLERS, DISTANCE_TOLERANCE, LABELS, LOCKED, MAIN_READING,
+from ..metrics import SETTLING_BAND, TRANSIENT
+from .config import (CONSISTENT, CONTROLLERS, DISTANCE_TOLERANCE, LABELS, LOCKED, MAIN_READING,
                      NEAR_REFERENCE, NOISE_READINGS, READINGS, REFERENCES, ROADS, SYSTEM_NAMES, TRACK_FRACTION,
-                     TRANSIENT, V_EPS, VMIN, columns, sigma)
+                     V_EPS, columns, sigma)
 from .experiment import Runs, Settings, prefix, with_defaults
 
 def stats(values: Iterable[float]) -> tuple[float, float, int, int]:
@@ -22,6 +25,12 @@ def stats(values: Iterable[float]) -> tuple[float, float, int, int]:
         return math.nan, math.nan, 0, len(v)
     std = float(np.std(finite, ddof=1)) if len(finite) > 1 else 0.0
     return float(np.mean(finite)), std, len(finite), len(v)
+
+
+def mean_std(runs: Runs, name: str, key: str, reading: str = MAIN_READING) -> tuple[float, float]:
+    """Mean and std of ``key`` of system ``name`` over the seeds of ``reading``."""
+    mean, std, _, _ = stats(runs.values(prefix(reading, name), key))
+    return mean, std
 
 
 def fmt_stats(key: str, values: Iterable[float], cols: Mapping[str, tuple[str, str, str]] | None = None) -> str:
@@ -49,6 +58,15 @@ class Claim:
     @property
     def holds(self) -> bool:
         return self.verdict == "holds"
+
+    @property
+    def label(self) -> str:
+        """The claim's name; the tracking claim, one per controller, with the controller's label."""
+        return claim_label(self.claim, self.subject)
+
+
+def claim_label(claim: str, subject: str) -> str:
+    return claim + (f" ({LABELS[subject]})" if claim.startswith("all controllers") else "")
 
 
 def _paired(runs: Runs, key: str, better: str, worse: str, ref: str, reading: str = MAIN_READING,
@@ -95,7 +113,8 @@ def _compare(runs: Runs, reading: str, text: str, key: str, better: str, worse: 
     unit = cols[key][1] if cols[key][1] != "-" else ""
     n = p["seeds"]
     rel = f" ({100 * p['rel_diff']:+.0f} %)" if math.isfinite(p["rel_diff"]) else ""
-    diff = f"difference {f.format(p['mean_diff'])} ± {f.format(p['std_diff'])}{rel}" if math.isfinite(p["mean_diff"]) else ""
+    diff = (f"difference {f.format(p['mean_diff'])} ± {f.format(p['std_diff'])}{rel}"
+            if math.isfinite(p["mean_diff"]) else "")
     result = (f"{LABELS[better]} {_val(p['mean_a'], p['std_a'], p['finite_a'], n, f)} vs "
               f"{LABELS[worse]} {_val(p['mean_b'], p['std_b'], p['finite_b'], n, f)}{' ' + unit if unit else ''}; "
               f"{diff}").rstrip("; ")
@@ -151,7 +170,8 @@ def _tracking_claim(runs: Runs, reading: str, c: str) -> Claim:
     ok = sum(1 for v in vals if math.isfinite(v) and v >= TRACK_FRACTION)
     return Claim(
         "all controllers track the velocity-dependent reference", "velocity",
-        f"fraction of the ABS-on time after {TRANSIENT:g} s with |e| <= {BAND:g} (criterion >= {TRACK_FRACTION:g})",
+        f"fraction of the ABS-on time after {TRANSIENT:g} s with |e| <= {SETTLING_BAND:g} "
+        f"(criterion >= {TRACK_FRACTION:g})",
         f"{LABELS[c]} {mean:.3f} ± {std:.3f}; 90 % of that time within ±{p90:.4f} ± {p90s:.4f}; "
         f"largest slip while ABS on {lock:.3f}",
         f"criterion met in {ok}/{n} seeds",
@@ -301,7 +321,7 @@ def _force_evidence(locked: np.ndarray, pid: np.ndarray) -> dict[str, float]:
     """Mean normal force, friction coefficient and friction force while V >= v_min (locked wheel, PID)."""
     ev: dict[str, float] = {}
     for name, d in ((LOCKED, locked), ("pid", pid)):
-        m = (d["plant.vehicle_speed"] >= VMIN) & (d["time"] > 0.0)
+        m = (d["plant.vehicle_speed"] >= V_MIN) & (d["time"] > 0.0)
         ev[f"{name}_fn"] = _window(d, m, "plant.normal_force")
         ev[f"{name}_mu"] = _window(d, m, "plant.friction_coefficient")
         ev[f"{name}_ft"] = _window(d, m, "plant.friction_force")
@@ -370,8 +390,7 @@ class RobustRow:
 
     @property
     def label(self) -> str:
-        who = f" ({LABELS[self.subject]})" if self.claim.startswith("all controllers") else ""
-        return self.claim + who
+        return claim_label(self.claim, self.subject)
 
     def flips(self) -> list[str]:
         """The readings under which the verdict differs from the default's."""

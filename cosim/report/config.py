@@ -10,7 +10,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from controllers.parameters import GRAY, REFERENCE_PARAMETERS, V_MIN
+from controllers.parameters import GRAY, REFERENCE_PARAMETERS
 from plant.parameters import PARAMETERS_BY_NAME
 
 from .. import metrics as _metrics
@@ -35,17 +35,12 @@ KMH_PER_MS = 3.6
 V0_KMH: float = _scenario.scenario(*registry.SYSTEMS[registry.DEFAULT_SYSTEM])["plant"]["v0"] * KMH_PER_MS
 STEP: float = _scenario.STEP
 SYSTEM_STOP_TIME: float = _scenario.STOP_TIME                      # the SSP systems' default stop time
-VMIN: float = V_MIN                                                # the ABS switches off below it
 
 #: Upper bound of every run [s]; runs end when the car is at rest (plant.stopped).
 STOP_TIME = 30.0
-#: The initial transient excluded from the tracking criterion and the window of the transient
-#: overshoot [s] (:data:`cosim.metrics.TRANSIENT`).
-TRANSIENT = _metrics.TRANSIENT
-#: Band of the tracking criterion and of the convergence ("reach") time: the settling band of
-#: :mod:`cosim.metrics` (0.02, 10 % of the paper's reference slip 0.2).
-BAND = _metrics.SETTLING_BAND
-#: A controller tracks the reference if |slip - slip_ref| <= BAND for at least this fraction of the
+#: The initial transient (:data:`cosim.metrics.TRANSIENT`) is excluded from the tracking criterion; its
+#: band and that of the convergence ("reach") time is :data:`cosim.metrics.SETTLING_BAND`.
+#: A controller tracks the reference if |slip - slip_ref| <= SETTLING_BAND for at least this fraction of the
 #: ABS-active time after TRANSIENT.
 TRACK_FRACTION = 0.9
 #: "About the same" stopping distance: the controllers' mean distances within this relative spread.
@@ -129,14 +124,10 @@ PROBE_ROADS = ("wet", "ice")
 CONTROL_DELTA_FACTOR = 0.5
 CONTROL_DELTA: float = CONTROL_DELTA_FACTOR * registry.controller("smc").parameters["delta"].value
 
-#: The report's metrics beyond cosim.metrics.compute: name -> (label, unit, format).
-EXTRA_COLUMNS: dict[str, tuple[str, str, str]] = _metrics.TRACKING_COLUMNS
-LOW_SPEED: float = _metrics.LOW_SPEED
-
-
 def columns() -> dict[str, tuple[str, str, str]]:
-    """Every metric of the report: cosim.metrics.COLUMNS, then EXTRA_COLUMNS."""
-    return {**_metrics.COLUMNS, **EXTRA_COLUMNS}
+    """Every metric of the report, name -> (label, unit, format): cosim.metrics.COLUMNS, then the report's
+    own, cosim.metrics.TRACKING_COLUMNS."""
+    return {**_metrics.COLUMNS, **_metrics.TRACKING_COLUMNS}
 
 
 # -- how robust are the verdicts: the readings the paper leaves open ----------------------------

@@ -18,15 +18,11 @@ from .config import (CONTROL_DELTA, DEFAULT_H, DEFAULT_N, GAUSS_SEIDEL, LOCKED, 
 
 
 # -- metrics of one run -------------------------------------------------------------------------
-#: The report's metrics beyond compute() live in cosim.metrics (the sweeps keep them too).
-active_until_stop = _metrics.active_until_stop
-extra_metrics = _metrics.tracking_metrics
-
-
 def run_metrics(data: np.ndarray) -> dict[str, float]:
-    """cosim.metrics.compute plus :func:`extra_metrics` of one run."""
+    """cosim.metrics.compute plus :func:`cosim.metrics.tracking_metrics` of one run (the report's own
+    metrics live in cosim.metrics, so that the sweeps keep them too)."""
     m = _metrics.compute(data).as_dict()
-    m.update(extra_metrics(data))
+    m.update(_metrics.tracking_metrics(data))
     return m
 
 

@@ -13,11 +13,14 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from controllers.parameters import V_MIN
+
 from .. import metrics as _metrics
 from ..figures import plot_friction
+from ..metrics import SETTLING_BAND
 from .analysis import grid_array, recommend, stats
-from .config import (BAND, CONTROLLERS, DEFAULT_H, DEFAULT_N, KMH_PER_MS, LABELS, LOCKED, MAIN_READING,
-                     NOISE_READINGS, PAPER_NOISE_POWER, REF_SLIP, REFERENCES, ROADS, V0_KMH, V_EPS, VMIN,
+from .config import (CONTROLLERS, DEFAULT_H, DEFAULT_N, KMH_PER_MS, LABELS, LOCKED, MAIN_READING,
+                     NOISE_READINGS, PAPER_NOISE_POWER, REF_SLIP, REFERENCES, ROADS, V0_KMH, V_EPS,
                      sci, sigma)
 from .experiment import Runs, Settings, run_metrics
 
@@ -53,8 +56,8 @@ def plot_slip_pair(path: Path, runs: Sequence[tuple[str, np.ndarray]], title: st
         ax.plot(first["time"], first["reference.slip_ref"], color="black", lw=1.6, ls="--",
                 label="reference $\\lambda_R$", zorder=5)
     ref = first["reference.slip_ref"]
-    bottom.fill_between(first["time"], ref - BAND, ref + BAND, color="0.85", lw=0,
-                        label=f"$\\lambda_R \\pm$ {BAND:g} (settling band)")
+    bottom.fill_between(first["time"], ref - SETTLING_BAND, ref + SETTLING_BAND, color="0.85", lw=0,
+                        label=f"$\\lambda_R \\pm$ {SETTLING_BAND:g} (settling band)")
     for ctrl, d in runs:
         end = _metrics.stop_row(d)
         t = d["time"][: end + 1]
@@ -62,12 +65,13 @@ def plot_slip_pair(path: Path, runs: Sequence[tuple[str, np.ndarray]], title: st
         top.plot(t, d["plant.slip"][: end + 1], color=COLORS[ctrl], lw=1.3, label=f"{LABELS[ctrl]}: slip $\\lambda$")
         top.axvline(hi, color=COLORS[ctrl], lw=0.8, ls=":")
         m = d["controller.abs_active"].astype(bool)
-        bottom.plot(d["time"][m], d["plant.slip"][m], color=COLORS[ctrl], lw=1.2, label=f"{LABELS[ctrl]}: slip $\\lambda$")
+        bottom.plot(d["time"][m], d["plant.slip"][m], color=COLORS[ctrl], lw=1.2,
+                    label=f"{LABELS[ctrl]}: slip $\\lambda$")
     ctrl, d = runs[0]
     m = d["controller.abs_active"].astype(bool)
     bottom.plot(d["time"][m], d["plant.slip_measured"][m], color="0.45", lw=0.4, alpha=0.6,
                 label=f"{LABELS[ctrl]}: measured slip ({noise_label})")
-    top.text(0.995, 0.6, f"dotted line: ABS off (V < {VMIN:g} m/s),\nfull brake: the wheel locks;\n"
+    top.text(0.995, 0.6, f"dotted line: ABS off (V < {V_MIN:g} m/s),\nfull brake: the wheel locks;\n"
              f"below {V_EPS:g} m/s the plant fades\nslip and friction to 0 (standstill)",
              transform=top.transAxes, ha="right", va="center", fontsize=8.5, color="0.3")
     top.set_ylim(-0.02, 1.05)
@@ -108,8 +112,8 @@ def plot_distance(path: Path, panels: Sequence[tuple[str, Sequence[tuple[str, np
         dist_ax.set_ylabel("distance travelled [m]", fontsize=11)
         speed_ax.set_ylabel("car speed $r_2\\omega_2$ [km/h]", fontsize=11)
         speed_ax.set_xlabel("time [s]", fontsize=11)
-        speed_ax.axhline(VMIN * KMH_PER_MS, color="0.5", lw=0.8, ls=":")
-        speed_ax.text(0.99, VMIN * KMH_PER_MS + 1.0, f"ABS off below {VMIN:g} m/s", ha="right", va="bottom",
+        speed_ax.axhline(V_MIN * KMH_PER_MS, color="0.5", lw=0.8, ls=":")
+        speed_ax.text(0.99, V_MIN * KMH_PER_MS + 1.0, f"ABS off below {V_MIN:g} m/s", ha="right", va="bottom",
                       transform=speed_ax.get_yaxis_transform(), fontsize=8, color="0.4")
         dist_ax.legend(loc="lower right", fontsize=9, title="stopping distance", title_fontsize=9)
         speed_ax.legend(loc="upper right", fontsize=9)
@@ -197,11 +201,14 @@ def plot_noise(path: Path, runs: Runs) -> None:
             end = _metrics.stop_row(d)
             t = d["time"][: end + 1]
             ctrl = name.split("-")[0]
-            ax.plot(t, d["plant.slip_measured"][: end + 1], color="0.6", lw=0.4, label="measured slip (controller input)")
+            ax.plot(t, d["plant.slip_measured"][: end + 1], color="0.6", lw=0.4,
+                    label="measured slip (controller input)")
             ax.plot(t, d["plant.slip"][: end + 1], color=COLORS[ctrl], lw=1.3, label="true slip $\\lambda$")
-            ax.plot(t, d["reference.slip_ref"][: end + 1], color="black", ls="--", lw=1.2, label="reference $\\lambda_R$")
+            ax.plot(t, d["reference.slip_ref"][: end + 1], color="black", ls="--", lw=1.2,
+                    label="reference $\\lambda_R$")
             m = run_metrics(d)
-            ax.set_title(f"{LABELS[ctrl]}, {reading}: σ = {sigma(reading):.4g}, held {1e3 * NOISE_READINGS[reading][0]['noise_sample_time']:g} ms; "
+            held = NOISE_READINGS[reading][0]["noise_sample_time"]
+            ax.set_title(f"{LABELS[ctrl]}, {reading}: σ = {sigma(reading):.4g}, held {1e3 * held:g} ms; "
                          f"stop {m['stopping_distance']:.1f} m", fontsize=10)
             ax.set_ylim(-0.4, 1.1)
             ax.grid(True, alpha=0.3)
@@ -218,7 +225,7 @@ def plot_noise(path: Path, runs: Runs) -> None:
 GRID_PANELS = (
     ("slip_rms_error", "slip RMS error while ABS on [-]", "viridis_r"),
     ("late_mean_error", "steady-state error: mean e, 2nd half of ABS on [-]", "coolwarm"),
-    ("reach_time", f"convergence time (first |e| < {BAND:g}) [s]", "viridis_r"),
+    ("reach_time", f"convergence time (first |e| < {SETTLING_BAND:g}) [s]", "viridis_r"),
     ("overshoot", "slip overshoot while ABS on [-]", "viridis_r"),
     ("stopping_distance", "stopping distance [m]", "viridis_r"),
     ("torque_variation_rate", "brake-torque total variation per second [N·m/s]", "magma_r"),
@@ -227,7 +234,8 @@ GRID_PANELS = (
 
 #: Heat-map cell text per metric: (scale, format); errors are printed in units of 1e-3.
 _GRID_TEXT = {"slip_rms_error": (1e3, "{:.1f}"), "late_mean_error": (1e3, "{:.1f}"), "reach_time": (1.0, "{:.2f}"),
-              "overshoot": (1e3, "{:.1f}"), "stopping_distance": (1.0, "{:.3f}"), "torque_variation_rate": (1.0, "{:.0f}")}
+              "overshoot": (1e3, "{:.1f}"), "stopping_distance": (1.0, "{:.3f}"),
+              "torque_variation_rate": (1.0, "{:.0f}")}
 
 
 def plot_grid(path: Path, runs: Runs, road: str, s: Settings, best: tuple[int, int] | None) -> None:
@@ -267,10 +275,10 @@ def plot_grid(path: Path, runs: Runs, road: str, s: Settings, best: tuple[int, i
         for (h, n), style in marks:
             if h in s.grid_h and n in s.grid_n:
                 ax.add_patch(Rectangle((s.grid_h.index(h) - 0.5, s.grid_n.index(n) - 0.5), 1, 1, fill=False, **style))
-    note = f"white box: the paper's H = {DEFAULT_H}, n = {DEFAULT_N}" + (f"; red dashed box: least RMS error, H = {best[0]}, n = {best[1]}"
-                                                     if best else "")
-    fig.suptitle(f"GSMC vs the gray predictor's step size H and window n (noise seed 0)\n{road}: {ROADS[road][0]}\n{note}",
-                 fontsize=12)
+    note = f"white box: the paper's H = {DEFAULT_H}, n = {DEFAULT_N}" + (
+        f"; red dashed box: least RMS error, H = {best[0]}, n = {best[1]}" if best else "")
+    fig.suptitle(f"GSMC vs the gray predictor's step size H and window n (noise seed 0)\n{road}: "
+                 f"{ROADS[road][0]}\n{note}", fontsize=12)
     fig.savefig(path, dpi=120)
 
 

@@ -7,9 +7,11 @@ from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 from .analysis import Claim, RobustRow, cell, claims, fmt_stats, robustness, stats
-from .config import (CONTROLLERS, LABELS, LOCKED, MAIN_READING, NOISE_READINGS, READINGS, REF_SLIP, REFERENCES,
+from .config import (CONTROLLERS, LABELS, LOCKED, MAIN_READING, NOISE_READINGS, READINGS, REFERENCES,
                      ROADS, SYSTEM_NAMES, columns, sigma)
 from .experiment import Runs, Settings, prefix
+from .templates import fill, md_cell
+
 
 def _write_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[Any]]) -> None:
     with open(path, "w", newline="") as f:
@@ -25,16 +27,12 @@ def _csv_value(v: Any) -> Any:
     return v
 
 
-def _md_cell(value: Any) -> str:
-    return str(value).replace("|", "\\|").replace("\n", " ")
-
-
-def _md_table(header: Sequence[str], rows: Iterable[Sequence[Any]], align: str | None = None) -> str:
+def md_table(header: Sequence[str], rows: Iterable[Sequence[Any]], align: str | None = None) -> str:
     """A Markdown table; ``align`` has one letter per column, l(eft) or r(ight) (default r)."""
     align = (align or "").ljust(len(header), "r")
-    lines = ["| " + " | ".join(_md_cell(h) for h in header) + " |",
+    lines = ["| " + " | ".join(md_cell(h) for h in header) + " |",
              "|" + "|".join(":---" if align[i] == "l" else "---:" for i in range(len(header))) + "|"]
-    lines += ["| " + " | ".join(_md_cell(c) for c in row) + " |" for row in rows]
+    lines += ["| " + " | ".join(md_cell(c) for c in row) + " |" for row in rows]
     return "\n".join(lines)
 
 
@@ -46,13 +44,13 @@ def metrics_markdown(runs: Runs, prefix: tuple, names: Sequence[str], keys: Sequ
     for key in keys or cols:
         label, unit, _ = cols[key]
         rows.append([f"{label} [{unit}]"] + [fmt_stats(key, runs.values(prefix + (n,), key)) for n in names])
-    return _md_table(header, rows, "l")
+    return md_table(header, rows, "l")
 
 
 def claims_markdown(cl: Sequence[Claim], claim_column: bool = True) -> str:
     rows = [([c.claim] if claim_column else []) + [c.reference, c.measure, c.result, c.consistency, f"**{c.verdict}**"]
             for c in cl]
-    return _md_table((["claim"] if claim_column else []) + ["reference", "measure", "result (mean ± std over seeds)",
+    return md_table((["claim"] if claim_column else []) + ["reference", "measure", "result (mean ± std over seeds)",
                                                             "seeds", "verdict"], rows, "llllll")
 
 
@@ -69,7 +67,7 @@ def noise_markdown(runs: Runs) -> str:
             c, r = name.split("-")
             rows.append([reading, f"{sigma(reading):.4g}", f"{LABELS[c]} {r}"]
                         + [fmt_stats(k, runs.values(prefix(reading, name), k)) for k in NOISE_KEYS[1:]])
-    lines = [_md_table(header, rows, "lll"), ""]
+    lines = [md_table(header, rows, "lll"), ""]
     for reading, (p, desc) in NOISE_READINGS.items():
         lines.append(f"* **{reading}**: {desc} (noise_power = {p['noise_power']:g}, noise_sample_time = "
                      f"{p['noise_sample_time']:g} s, σ = {sigma(reading):.4g}).")
@@ -107,7 +105,7 @@ def _metrics_csv(path: Path, runs: Runs, s: Settings) -> None:
 
 
 def _metrics_md(path: Path, runs: Runs, s: Settings) -> None:
-    path.write_text(metrics_section(runs, s, level=1) + "\n")
+    path.write_text(fill("metrics_tables", metrics_fields(runs, s, level=1)))
 
 
 def _claims_csv(path: Path, runs: Runs, s: Settings) -> None:
@@ -153,7 +151,7 @@ def robustness_markdown(rows: Sequence[RobustRow]) -> str:
         body.append([row.label, row.reference] + [
             (row.cells[r].text if row.cells[r].verdict == base else f"**{row.cells[r].text}**")
             if r in row.cells else "—" for r in READINGS])
-    return _md_table(header, body, "ll")
+    return md_table(header, body, "ll")
 
 
 def _robustness_csv(path: Path, runs: Runs, s: Settings) -> None:
@@ -203,22 +201,16 @@ def write_tables(out: Path, runs: Runs, s: Settings) -> dict[str, Path]:
     return files
 
 
-def metrics_section(runs: Runs, s: Settings, level: int = 2) -> str:
-    h = "#" * level
+def metrics_fields(runs: Runs, s: Settings, level: int) -> dict[str, Any]:
+    """The fields of the metrics tables (template ``metrics_tables``) at heading ``level``."""
     locked = runs.outcomes.get((LOCKED, "pid-constant", 0))
-    text = [f"{h} Metrics per controller and reference, mean ± std over {s.seeds} noise seeds", "",
-            f"Noise: {NOISE_READINGS[MAIN_READING][1]}, seeds 0-{s.seeds - 1}. \"(never in k/N)\": the metric is "
-            "undefined (never converged, never settled) in k of the N runs; the mean and std are over the others. "
-            "Slip metrics use the true slip `plant.slip` while the ABS is active.", ""]
-    for ref in REFERENCES:
-        text += [f"{h}# {ref.capitalize()} reference" + (f" {REF_SLIP:g}" if ref == "constant" else " λ*(V)"), "",
-                 metrics_markdown(runs, ("main",), [f"{c}-{ref}" for c in CONTROLLERS]), ""]
+    baseline = None
     if locked and locked.metrics:
-        m = locked.metrics
         d = runs.data((LOCKED, "pid-constant", 0))
-        torque = float(d["controller.brake_torque"].max()) if d is not None else math.nan
-        text += [f"Baseline, locked wheel (full brake torque {torque:g} N·m from t = 0, no ABS): "
-                 f"stopping distance {m['stopping_distance']:.3f} m, stopping time {m['stopping_time']:.3f} s "
-                 "(no noise dependence: the measurement is not used).", ""]
-    return "\n".join(text)
-
+        baseline = {"torque": float(d["controller.brake_torque"].max()) if d is not None else math.nan,
+                    "stopping_distance": locked.metrics["stopping_distance"],
+                    "stopping_time": locked.metrics["stopping_time"]}
+    return {"level": level, "seeds": s.seeds, "noise": NOISE_READINGS[MAIN_READING][1], "locked": baseline,
+            "tables": [{"reference": ref,
+                        "markdown": metrics_markdown(runs, ("main",), [f"{c}-{ref}" for c in CONTROLLERS])}
+                       for ref in REFERENCES]}

@@ -60,6 +60,7 @@ def test_wheel_and_sdist_carry_the_fmu_sources_and_the_ssp_templates(dist):
     assert "cosim/ssp_templates/gsmc-constant/SystemStructure.ssd" in names
     assert "cosim/ssp_templates/gsmc-constant/resources/controller.ssv" in names
     assert "cosim/engines/core_loop.py" in names and "cosim/report/__init__.py" in names
+    assert "cosim/report/templates/summary.md" in names, "the report's text"
     assert not [n for n in names if n.startswith(("tests/", "benchmarks/", "build/"))]
     with tarfile.open(sdist) as tar:
         members = {m.split("/", 1)[1] for m in tar.getnames() if "/" in m}

@@ -16,8 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cosim import metrics
 from cosim import report as R
-from cosim.report import analysis, config, experiment
+from cosim.report import analysis, config, templates
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 FIGURES = ("fig03_friction.png", "fig06_slip_pid_gpid_constant.png", "fig07_distance_pid_gpid_constant.png",
@@ -49,11 +50,11 @@ def recording(slip, ref=0.2, dt=1e-3, active=None):
     return data
 
 
-def test_extra_metrics_on_a_ramp_with_an_offset():
+def test_tracking_metrics_on_a_ramp_with_an_offset():
     # slip ramps 0 -> 0.19 over 100 samples, then holds 0.19: reaches |e| < 0.02 once slip > 0.18
     ramp = np.linspace(0.0, 0.19, 101)
     slip = np.concatenate([ramp, np.full(900, 0.19)])
-    m = experiment.extra_metrics(recording(slip))
+    m = metrics.tracking_metrics(recording(slip))
     first = np.flatnonzero(np.abs(slip - 0.2) < 0.02)[0]
     assert m["reach_time"] == pytest.approx(first * 1e-3)
     assert m["transient_overshoot"] == 0.0
@@ -65,10 +66,10 @@ def test_extra_metrics_on_a_ramp_with_an_offset():
     assert m["noise_std"] == pytest.approx(0.01)
 
 
-def test_extra_metrics_overshoot_and_never_converging():
+def test_tracking_metrics_overshoot_and_never_converging():
     slip = np.full(1000, 0.1)
     slip[50:60] = 0.25                               # a peak 0.05 over the reference inside the first 0.3 s
-    m = experiment.extra_metrics(recording(slip))
+    m = metrics.tracking_metrics(recording(slip))
     assert m["transient_overshoot"] == pytest.approx(0.05)
     assert math.isnan(m["reach_time"])               # |e| is 0.1, or 0.05 at the peak: never < 0.02
     assert m["late_mean_error"] == pytest.approx(-0.1)
@@ -78,13 +79,13 @@ def test_extra_metrics_overshoot_and_never_converging():
 def test_stop_to_the_low_speed():
     # the recording's speed falls linearly from 5 m/s to 0 over 500 samples, 5 - 5 r / 499 at row r: first
     # <= 1 m/s at row 400 (r >= 399.2), t = 0.4 s, distance 10 * 400 / 499 m (its linear distance)
-    m = experiment.extra_metrics(recording(np.full(500, 0.2)))
+    m = metrics.tracking_metrics(recording(np.full(500, 0.2)))
     assert m["time_to_low_speed"] == pytest.approx(0.4)
     assert m["distance_to_low_speed"] == pytest.approx(10.0 * 400 / 499)
 
 
-def test_extra_metrics_without_abs_are_nan():
-    m = experiment.extra_metrics(recording(np.full(500, 1.0), active=np.zeros(500, bool)))
+def test_tracking_metrics_without_abs_are_nan():
+    m = metrics.tracking_metrics(recording(np.full(500, 1.0), active=np.zeros(500, bool)))
     assert math.isnan(m["reach_time"]) and math.isnan(m["late_mean_error"]) and math.isnan(m["tracking_fraction"])
     assert m["noise_std"] == pytest.approx(0.01)
 
@@ -237,13 +238,36 @@ def _prose_literals(path: Path):
             if isinstance(n, ast.Constant) and isinstance(n.value, str) and id(n) not in specs]
 
 
-@pytest.mark.parametrize("module", ["markdown", "prose"])
+@pytest.mark.parametrize("module", ["markdown", "sections", "context", "templates", "tables"])
 def test_report_prose_types_in_no_number(module):
     # every number of REPORT.md is computed or read from the parameters: a finding typed into the text
     # (e.g. "≈ 6 N·m·s") belongs in docs/FINDINGS.md or must be computed
     path = Path(R.__file__).parent / f"{module}.py"
     typed = [(line, _NUMBER.findall(_ALLOWED.sub("", text)), text[:80]) for line, text in _prose_literals(path)]
     assert [t for t in typed if t[1]] == []
+
+
+#: The numbers a template may compute with: an index (0, 1: the first, the last with -1), a percentage
+#: (100 *) and milliseconds (1e3 *); every other number comes from the section's analysis.
+_TEMPLATE_ARITHMETIC = {0, 1, 100, 1e3}
+
+
+@pytest.mark.parametrize("name", sorted(p.stem for p in templates.FOLDER.glob("*.md")))
+def test_report_templates_type_in_no_number(name):
+    # the same rule for the words of the templates: their Markdown and their string constants (what
+    # Jinja2 parses them into: TemplateData and Const nodes; comments are not part of the text)
+    from jinja2 import nodes
+
+    tree = templates.environment().parse((templates.FOLDER / f"{name}.md").read_text())
+    words = [(n.lineno, n.data) for n in tree.find_all(nodes.TemplateData)]
+    words += [(n.lineno, n.value) for n in tree.find_all(nodes.Const) if isinstance(n.value, str)]
+    typed = [(line, found, text[:80]) for line, text in words if (found := _NUMBER.findall(_ALLOWED.sub("", text)))]
+    assert typed == []
+    numbers = [n for n in tree.find_all(nodes.Const) if type(n.value) in (int, float)]
+    assert [(n.lineno, n.value) for n in numbers if n.value not in _TEMPLATE_ARITHMETIC] == []
+    printed = [n for out in tree.find_all(nodes.Output) for n in out.nodes
+               if isinstance(n, nodes.Const) and not isinstance(n.value, str)]
+    assert [(n.lineno, n.value) for n in printed] == []
 
 
 # -- how robust are the verdicts -------------------------------------------------------------------------
