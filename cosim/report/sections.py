@@ -171,7 +171,9 @@ def noise_fields(report: Context) -> Fields:
 
 def robustness_fields(report: Context) -> Fields:
     rows, s = report.robustness, report.settings
-    unfit = tuple(r for r in NOISE_READINGS if r != "none" and not report.noise_fits[r]["fits"])
+    # the noise readings that miss the paper's description and are columns of the table (the main one is
+    # the default column)
+    unfit = tuple(r for r in NOISE_READINGS if r != "none" and r in READINGS and not report.noise_fits[r]["fits"])
     return {"robust_seeds": s.robust_seeds, "algorithm_seeds": s.algorithm_seeds,
             "noise_seeds": s.noise_seeds, "readings": list(READINGS.values()), "faithful": READINGS[FAITHFUL].label,
             "table": robustness_markdown(rows), "rows": rows,

@@ -18,7 +18,7 @@ import pytest
 
 from cosim import metrics
 from cosim import report as R
-from cosim.report import analysis, config, templates
+from cosim.report import analysis, config, context, experiment, sections, templates
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 FIGURES = ("fig03_friction.png", "fig06_slip_pid_gpid_constant.png", "fig07_distance_pid_gpid_constant.png",
@@ -369,3 +369,16 @@ def test_robustness_table_and_text_agree_with_the_csv(report):
         line = next(x for x in flips if x.startswith(f"* *{label}* ({ref};"))
         named = [item.rsplit(": ", 1)[0] for item in line.split(" — ", 1)[1].split("; ")]
         assert named == [config.READINGS[r].label for r in changed], (label, ref, line)
+
+
+def test_robustness_text_when_the_main_noise_reading_does_not_fit():
+    # failed runs can leave the main noise reading (the table's default column) short of the paper's
+    # description; the text then lists the unfit readings that are columns of the table (it used to stop
+    # the report with KeyError: 'variance', after every run)
+    fits = {r: {"fits": r == "none"} for r in config.NOISE_READINGS}
+    settings = experiment.Settings(seeds=2, grid_h=(1,), grid_n=(4,), grid_seeds=1, control_seeds=1, noise_seeds=1,
+                                   algorithm_seeds=1, robust_seeds=1)
+    report = context.Context(experiment.Runs({}), settings, {}, {}, [], {}, {}, fits, {}, [], [])
+    text = templates.fill("robustness", {"links": {}, **sections.robustness_fields(report)})
+    unfit = ", ".join(config.READINGS[r].label for r in ("simulink", "simulink-tn0.1"))
+    assert f"do not fit the paper** ({unfit}; [the noise question]" in text
