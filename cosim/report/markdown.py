@@ -15,7 +15,9 @@ from .context import Context, analyse
 from .experiment import Runs, Settings
 from .templates import fill
 
+#: The hand-written pages REPORT.md links to: the analysis behind its findings, and the pythonfmu pitfalls.
 FINDINGS = Path(__file__).resolve().parents[2] / "docs" / "FINDINGS.md"
+PYTHONFMU = FINDINGS.with_name("PYTHONFMU.md")
 
 
 class Section(NamedTuple):
@@ -58,8 +60,9 @@ def render(runs: Runs, settings: Settings, links: Mapping[str, str], timing: Map
 
 def write_markdown(path: Path, out: Path, runs: Runs, s: Settings, figures: Mapping[str, Path],
                    tables: Mapping[str, Path], timing: Mapping[str, float]) -> None:
-    """REPORT.md at ``path``, linking the files of ``out`` (and docs/FINDINGS.md) relative to it."""
+    """REPORT.md at ``path``, linking the files of ``out`` (and docs/FINDINGS.md, docs/PYTHONFMU.md) relative
+    to it."""
     path.parent.mkdir(parents=True, exist_ok=True)
     links = {k: os.path.relpath(v, path.parent).replace(os.sep, "/")
-             for k, v in {**figures, **tables, "findings": FINDINGS}.items()}
+             for k, v in {**figures, **tables, "findings": FINDINGS, "pythonfmu": PYTHONFMU}.items()}
     path.write_text(render(runs, s, links, timing))
