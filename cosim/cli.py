@@ -109,15 +109,15 @@ def _distinct(*outputs: tuple[str, Path | None]) -> None:
         seen[real] = option
 
 
-#: The formats ``--plot``/``plot-friction -o`` can write (matplotlib's, by the file's suffix).
-PLOT_FORMATS = ("png", "pdf", "svg", "jpg", "jpeg", "eps", "ps", "tif", "tiff", "webp")
-
-
 def _plot_path(path: str | None, what: str) -> Path | None:
+    """``--plot``/``plot-friction -o``: a writable path whose suffix names a picture format (checked
+    before any work; the picture is then written in that format)."""
+    from cosim.figures import PICTURE_FORMATS
+
     out = _writable(path, what)
-    if out is not None and out.suffix.lower().lstrip(".") not in PLOT_FORMATS:
+    if out is not None and out.suffix.lower().lstrip(".") not in PICTURE_FORMATS:
         raise UsageError(f"cannot write {what} {out}: its suffix {out.suffix or '(none)'} names no picture "
-                         f"format; use one of {', '.join('.' + f for f in PLOT_FORMATS)}")
+                         f"format; use one of {', '.join('.' + f for f in PICTURE_FORMATS)}")
     return out
 
 
@@ -473,7 +473,8 @@ def parser() -> argparse.ArgumentParser:
                    "the run ends when the car stops")
     p.add_argument("--step", type=float, help="[s] communication step (default: the SSD's, 1 ms)")
     p.add_argument("-o", "--output", help="results CSV (time first, columns component.variable); a failed or interrupted run writes its rows to OUTPUT.failed.csv / OUTPUT.interrupted.csv instead")
-    p.add_argument("--plot", help="PNG of slip, reference, speeds and torque over time")
+    p.add_argument("--plot", help="picture of slip, reference, speeds and torque over time, in the format "
+                                  "its suffix names (.png, .pdf, .svg, ...)")
 
     p = add("export", cmd_export, "export a system as one co-simulation FMU (fmpy container FMU)")
     p.add_argument("system", nargs="?", help="system name (default gsmc-constant) or a .ssp/.ssd path")
@@ -510,7 +511,8 @@ def parser() -> argparse.ArgumentParser:
 
     p = add("plot-friction", cmd_plot_friction,
             "draw the Inteco friction curve and the LuGre family of the paper's Fig. 3; print the peaks")
-    p.add_argument("-o", "--output", default="friction.png", help="PNG file (default: friction.png)")
+    p.add_argument("-o", "--output", default="friction.png",
+                   help="picture file, in the format its suffix names (default: friction.png)")
     p.add_argument("--road", default="dry", help="road condition of the LuGre family: dry, wet, snow, ice")
     return ap
 
