@@ -111,12 +111,12 @@ def _compare(runs: Runs, reading: str, text: str, key: str, better: str, worse: 
     p = _paired(runs, key, better, worse, ref, reading, transform)
     f = cols[key][2].replace("+", "")
     unit = cols[key][1] if cols[key][1] != "-" else ""
-    n = p["seeds"]
+    n = int(p["seeds"])
     rel = f" ({100 * p['rel_diff']:+.0f} %)" if math.isfinite(p["rel_diff"]) else ""
     diff = (f"difference {f.format(p['mean_diff'])} ± {f.format(p['std_diff'])}{rel}"
             if math.isfinite(p["mean_diff"]) else "")
-    result = (f"{LABELS[better]} {_val(p['mean_a'], p['std_a'], p['finite_a'], n, f)} vs "
-              f"{LABELS[worse]} {_val(p['mean_b'], p['std_b'], p['finite_b'], n, f)}{' ' + unit if unit else ''}; "
+    result = (f"{LABELS[better]} {_val(p['mean_a'], p['std_a'], int(p['finite_a']), n, f)} vs "
+              f"{LABELS[worse]} {_val(p['mean_b'], p['std_b'], int(p['finite_b']), n, f)}{' ' + unit if unit else ''}; "
               f"{diff}").rstrip("; ")
     return Claim(text, ref, measure or f"{cols[key][0]} [{cols[key][1]}]", result,
                  f"{LABELS[better]} < {LABELS[worse]} in {round(p['frac_holds'] * n)}/{n} seeds",
@@ -147,7 +147,7 @@ def _distance_claim(runs: Runs, reading: str, ref: str, group: str, members: Seq
     per_seed = [(max(x[k] for x in seeds) - min(x[k] for x in seeds)) / min(x[k] for x in seeds) for k in common]
     ok = sum(1 for v in per_seed if v <= DISTANCE_TOLERANCE)
     ps_mean, ps_std, _, _ = stats(per_seed)
-    lo, hi = min(means, key=means.get), max(means, key=means.get)
+    lo, hi = min(means, key=lambda c: means[c]), max(means, key=lambda c: means[c])
     return Claim(
         f"stopping distances about the same ({group})", ref,
         f"spread (max - min) / min of the mean stopping distances (criterion <= {100 * DISTANCE_TOLERANCE:g} %)",

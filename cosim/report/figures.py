@@ -269,12 +269,13 @@ def plot_grid(path: Path, runs: Runs, road: str, s: Settings, best: tuple[int, i
                     light = 0.299 * r + 0.587 * g + 0.114 * b > 0.5       # dark text on a light cell
                     ax.text(j, i, fmt.format(scale * a[i, j]), ha="center", va="center", fontsize=size,
                             color="black" if light else "white")
-        marks = [((DEFAULT_H, DEFAULT_N), dict(ec="white", lw=2.4, ls="-"))]
+        marks: list[tuple[tuple[int, int], str, float, str]] = [((DEFAULT_H, DEFAULT_N), "white", 2.4, "-")]
         if best:
-            marks.append((best, dict(ec="red", lw=2.2, ls="--")))
-        for (h, n), style in marks:
+            marks.append((best, "red", 2.2, "--"))
+        for (h, n), color, width, style in marks:
             if h in s.grid_h and n in s.grid_n:
-                ax.add_patch(Rectangle((s.grid_h.index(h) - 0.5, s.grid_n.index(n) - 0.5), 1, 1, fill=False, **style))
+                ax.add_patch(Rectangle((s.grid_h.index(h) - 0.5, s.grid_n.index(n) - 0.5), 1, 1, fill=False,
+                                       ec=color, lw=width, ls=style))
     note = f"white box: the paper's H = {DEFAULT_H}, n = {DEFAULT_N}" + (
         f"; red dashed box: least RMS error, H = {best[0]}, n = {best[1]}" if best else "")
     fig.suptitle(f"GSMC vs the gray predictor's step size H and window n (noise seed 0)\n{road}: "
@@ -291,7 +292,8 @@ def _seed0(runs: Runs, names: Sequence[str], ref: str) -> list[tuple[str, np.nda
     """(name, seed-0 recording) of the controllers ``names`` (LOCKED: the baseline), or None if one is missing."""
     keys = [(LOCKED, "pid-constant", 0) if c == LOCKED else ("main", f"{c}-{ref}", 0) for c in names]
     ds = [runs.data(k) for k in keys]
-    return None if any(d is None for d in ds) else list(zip(names, ds))
+    found = [d for d in ds if d is not None]
+    return None if len(found) < len(ds) else list(zip(names, found))
 
 
 def _noise_label() -> str:
@@ -315,10 +317,10 @@ def _distances(panels: Sequence[tuple[str, tuple[str, ...], str]], title: str) -
     """Distance and speed, one panel per (subtitle, controllers, reference), with the locked wheel."""
     def draw(path: Path, runs: Runs, s: Settings) -> bool:
         data = [(sub, _seed0(runs, names + (LOCKED,), ref)) for sub, names, ref in panels]
-        ok = all(d for _, d in data)
-        if ok:
-            plot_distance(path, data, f"{title} ({V0_KMH:g} km/h, seed 0)")
-        return ok
+        found = [(sub, d) for sub, d in data if d]
+        if len(found) == len(data):
+            plot_distance(path, found, f"{title} ({V0_KMH:g} km/h, seed 0)")
+        return len(found) == len(data)
     return draw
 
 

@@ -135,9 +135,10 @@ def algorithm_fields(report: Context) -> Fields:
     if not seeds:
         return {"seeds": 0}
     gauss_seidel = {(c.claim, c.reference, c.subject): c for c in claims(report.runs, report.settings, GAUSS_SEIDEL)}
-    rows = [{"jacobi": c, "gauss_seidel": g, "measured": g.result.split("; difference")[0]}
-            for c in report.claims if (g := gauss_seidel.get((c.claim, c.reference, c.subject))) is not None]
-    return {"seeds": seeds, "rows": rows, "same": sum(r["jacobi"].verdict == r["gauss_seidel"].verdict for r in rows)}
+    both = [(c, g) for c in report.claims if (g := gauss_seidel.get((c.claim, c.reference, c.subject))) is not None]
+    return {"seeds": seeds, "same": sum(c.verdict == g.verdict for c, g in both),
+            "rows": [{"jacobi": c, "gauss_seidel": g, "measured": g.result.split("; difference")[0]}
+                     for c, g in both]}
 
 
 def claim_names(claims_: list[Claim]) -> list[str]:
@@ -299,8 +300,7 @@ def grid_recommendation_fields(report: Context) -> Fields:
     overshoot = {road: grid_array(runs, road, "overshoot", s) for road in ROADS}
     overshoot_max = max(float(np.nanmax(a)) for a in overshoot.values())
     reach = {road: grid_array(runs, road, "reach_time", s) for road in ROADS}
-    convergence = [{"road": road, "short": float(np.nanmean(a[:, 0])), "long": float(np.nanmean(a[:, -1]))}
-                   for road, a in reach.items()]
+    times = {road: (float(np.nanmean(a[:, 0])), float(np.nanmean(a[:, -1]))) for road, a in reach.items()}
     fields.update(
         gains=gains, paper_cell=(DEFAULT_H, DEFAULT_N), grid_h=s.grid_h, grid_n=s.grid_n,
         paired=[] if tuple(best) == (DEFAULT_H, DEFAULT_N) else paired_cells(report, best),
@@ -309,7 +309,8 @@ def grid_recommendation_fields(report: Context) -> Fields:
         overshoot_negligible=overshoot_max < 0.1 * SETTLING_BAND,
         overshoot_short=max(float(np.nanmean(a[:, 0])) for a in overshoot.values()),
         overshoot_long=max(float(np.nanmean(a[:, -1])) for a in overshoot.values()),
-        convergence=convergence, slower_everywhere=all(c["long"] > c["short"] for c in convergence))
+        convergence=[{"road": road, "short": short, "long": long} for road, (short, long) in times.items()],
+        slower_everywhere=all(long > short for short, long in times.values()))
     return fields
 
 
