@@ -130,6 +130,7 @@ class Controller:
             if self._inputs is None:
                 raise RuntimeError(f"{self.name}: commit() before the first evaluate(): no inputs to advance with")
             self.evaluate(*self._inputs)
+        assert self._inputs is not None   # set by the evaluate just above
         self.switch.commit(self._inputs[4])
         self._advance()
         self._pending = False

@@ -40,6 +40,8 @@ import math
 from collections import deque
 from typing import Sequence
 
+from .base import Controller
+
 __all__ = ["gm11_fit", "gm11_predict", "GrayPredictor", "positive_shift"]
 
 #: Below this |a|, phi(a) = expm1(a) / a is taken from its series (error < a^3 / 24 < 1e-24).
@@ -183,7 +185,7 @@ class GrayPredictor:
         self._window.append(self._check(x))
 
 
-class GrayPrediction:
+class GrayPrediction(Controller):
     """What the gray controllers (GPID, GSMC) add to their base law: a GM(1,1) predictor of the slip.
 
     Mixed in before the base controller: builds the predictor from the parameters ``n``, ``H`` and
@@ -217,6 +219,8 @@ class GrayPrediction:
 
     def _advance(self) -> None:
         super()._advance()
-        self.predictor.push(self._inputs[0])
+        inputs = self._inputs
+        assert inputs is not None            # commit() evaluates before it advances
+        self.predictor.push(inputs[0])
         if self.reference_predictor is not None:
-            self.reference_predictor.push(self._inputs[1])
+            self.reference_predictor.push(inputs[1])

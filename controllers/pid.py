@@ -66,7 +66,7 @@ class PID(Controller):
         self.integral = 0.0
         self._e_prev: float | None = None
         self._d_prev = 0.0
-        self._next = (0.0, None, 0.0)
+        self._next: tuple[float, float | None, float] = (0.0, None, 0.0)   # (integral, e, d) at commit
 
     def _controlled(self, slip: float) -> float:
         """The controlled variable y_k: the measured slip (the gray predictor's prediction for GPID)."""

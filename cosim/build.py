@@ -136,8 +136,9 @@ def find_compiler(choice: str | None = None) -> Compiler:
         return _cc(found)
     if sys.platform == "linux" and platform.machine() == "x86_64":   # a native compiler makes linux64 binaries
         for name in ("cc", "gcc"):
-            if shutil.which(name):
-                return _cc(shutil.which(name))
+            path = shutil.which(name)
+            if path:
+                return _cc(path)
     return _zig()
 
 

@@ -105,9 +105,9 @@ def hold() -> Iterator[None]:
         _depth -= 1
         if _depth == 0:
             _restore()
-            signum, _pending, _count = _pending, None, 0
-            if signum is not None and not raised:
-                raise Interrupted(signum)
+            held, _pending, _count = _pending, None, 0
+            if held is not None and not raised:
+                raise Interrupted(held)
 
 
 def swallowed() -> int | None:

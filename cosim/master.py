@@ -1,13 +1,10 @@
 """The co-simulation master: fixed communication step, Jacobi or Gauss-Seidel, on fmpy slaves.
 
-Nouns (as in libcosim): a *slave* is one FMU instance (:class:`cosim.slave.FmuSlave`, or any object
-with the same methods, such as the mock slaves of the tests); *connections* wire an output of one slave
-to an input of another; the *algorithm* says in which order values move; the recorder keeps one row
-per communication point; :class:`Master` is the execution.
-
-Call contract of a slave: ``variables`` (name -> variable with ``type`` and ``causality``), then
-``setup`` -> ``set_values`` (parameters) -> ``enter_initialization`` -> ``exit_initialization`` ->
-repeated (get outputs, set inputs, ``do_step``) -> ``close``.
+Nouns (as in libcosim): a *slave* is one simulation unit, any object of the protocol
+:class:`cosim.contract.Slave` (:class:`cosim.slave.FmuSlave`, one FMU through fmpy, or the mock slaves
+of the tests), which also states its call contract; *connections* wire an output of one slave to an
+input of another; the *algorithm* says in which order values move; the recorder keeps one row per
+communication point; :class:`Master` is the execution.
 
 Sampling conventions (t_k = t_0 + k h, k an integer step counter; y = outputs, u = inputs):
 
@@ -40,6 +37,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from . import interrupts
+from .contract import Getter, Setter, Slave
 
 ALGORITHMS = ("jacobi", "gauss-seidel")
 TYPES = ("Real", "Integer", "Boolean")
@@ -94,9 +92,6 @@ class Result:
     def steps(self) -> int:
         return max(len(self.data) - 1, 0)
 
-    def column(self, name: str) -> np.ndarray:
-        return self.data[name]
-
     def write_csv(self, path) -> None:
         """FMI cross-check CSV: time first, one header row of quoted names, one row per point."""
         write_csv(path, self.data)
@@ -114,7 +109,7 @@ def _cell(value) -> str:
 
 def write_csv(path, data: np.ndarray) -> None:
     """FMI cross-check CSV of a structured array: quoted header, time first, one row per point."""
-    names = data.dtype.names
+    names = data.dtype.names or ()
     columns = [[_cell(v) for v in data[n].tolist()] for n in names]
     with open(path, "w", newline="\n") as f:
         f.write(",".join(f'"{n}"' for n in names) + "\n")
@@ -125,12 +120,12 @@ def write_csv(path, data: np.ndarray) -> None:
 class _Port:
     """The batched access of one slave for one FMI type: names, a getter and where values go."""
 
-    def __init__(self, slave, kind: str, outputs: Sequence[str], inputs: Sequence[str]):
+    def __init__(self, slave: Slave, kind: str, outputs: Sequence[str], inputs: Sequence[str]):
         self.kind = kind
         self.outputs = list(outputs)
         self.inputs = list(inputs)
-        self.get: Callable[[], list] | None = slave.getter(kind, self.outputs) if self.outputs else None
-        self.set: Callable[[Sequence], None] | None = slave.setter(kind, self.inputs) if self.inputs else None
+        self.get: Getter | None = slave.getter(kind, self.outputs) if self.outputs else None
+        self.set: Setter | None = slave.setter(kind, self.inputs) if self.inputs else None
         self.out_index: list[int] = []      # positions of the outputs in the row
         self.in_index: list[int] = []       # positions in the row of the values for the inputs
 
@@ -163,7 +158,7 @@ class _Port:
         return lambda row: set_(pick(row))
 
 
-def slave_ports(slaves: Mapping[str, Any], order: Sequence[str], connections: Sequence[Connection]
+def slave_ports(slaves: Mapping[str, Slave], order: Sequence[str], connections: Sequence[Connection]
                 ) -> tuple[dict[str, list[_Port]], list[tuple[str, str]]]:
     """The batched access of every slave, and the columns of a row: ``time``, then every output of the
     slaves in ``order`` (by FMI type: Real, Integer, Boolean) as ``slave.output``. Each port's
@@ -218,7 +213,7 @@ class Master:
 
     Parameters
     ----------
-    slaves : mapping of instance name -> slave (already instantiated, not yet initialized)
+    slaves : mapping of instance name -> :class:`cosim.contract.Slave` (instantiated, not yet initialized)
     connections : the wiring; each must join an output to an input of the same FMI type
     step : communication step [s], > 0
     stop_time, start_time : [s]; ``stop_time`` > ``start_time``
@@ -228,7 +223,7 @@ class Master:
     progress : called as progress(fraction) about every 2 % of the run
     """
 
-    def __init__(self, slaves: Mapping[str, Any], connections: Sequence[Connection], step: float,
+    def __init__(self, slaves: Mapping[str, Slave], connections: Sequence[Connection], step: float,
                  stop_time: float, start_time: float = 0.0, algorithm: str = "jacobi",
                  parameters: Mapping[str, Mapping[str, Any]] | None = None,
                  stop_when: tuple[str, str] | None = None, progress: Callable[[float], None] | None = None):
@@ -310,14 +305,14 @@ class Master:
         ports, columns = self._ports()
         row: list[Any] = [0.0] * len(columns)
         rows: list[list[Any]] = []
-        stop_index = columns.index((f"{self.stop_when[0]}.{self.stop_when[1]}", "Boolean")) if self.stop_when else None
+        stop_name = f"{self.stop_when[0]}.{self.stop_when[1]}" if self.stop_when else ""
+        stop_index = columns.index((stop_name, "Boolean")) if stop_name else None
         error = failed = None
         stopped_by = "stop time"
         plain = [n for n in self.order if not self.slaves[n].feedthrough]
         through = [n for n in self.order if self.slaves[n].feedthrough]
         everyone = self.order
-        steppers = {name: (self.slaves[name].stepper() if hasattr(self.slaves[name], "stepper")
-                           else self.slaves[name].do_step) for name in self.order}
+        steppers = {name: self.slaves[name].stepper() for name in self.order}
 
         # the work of one step as flat lists of (instance name, function): no lookups in the loop
         def reads(names):
@@ -341,6 +336,7 @@ class Master:
         wall = _time.perf_counter()
         tick = max(1, self.n_steps // 50)
         progress = self.progress
+        pending = interrupts.pending
         k = 0
         current = None
         init_time = 0.0
@@ -350,7 +346,7 @@ class Master:
             init_time = _time.perf_counter() - wall
             wall = _time.perf_counter()
             while True:
-                if interrupts._pending is not None:
+                if pending() is not None:
                     stopped_by = "interrupted"
                     break
                 t = t0 + k * h
@@ -360,7 +356,7 @@ class Master:
                         fn(row)
                 rows.append(row[:])
                 if stop_index is not None and row[stop_index]:
-                    stopped_by = f"{self.stop_when[0]}.{self.stop_when[1]}"
+                    stopped_by = stop_name
                     break
                 if k >= n_steps:
                     break

@@ -80,7 +80,7 @@ def speed_reached(data: np.ndarray, speed: float = LOW_SPEED) -> tuple[float, fl
 
 def stop_row(data: np.ndarray) -> int:
     """Index of the first row where ``plant.stopped`` is true (else the last row): where a run ends."""
-    stopped = np.flatnonzero(data["plant.stopped"]) if "plant.stopped" in data.dtype.names else []
+    stopped = np.flatnonzero(data["plant.stopped"]) if "plant.stopped" in (data.dtype.names or ()) else np.zeros(0, int)
     return int(stopped[0]) if len(stopped) else len(data) - 1
 
 

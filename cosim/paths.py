@@ -35,4 +35,7 @@ def package_folder(name: str) -> Path:
     """The folder of the importable package ``name`` (``plant``, ``controllers``), wherever installed."""
     import importlib
 
-    return Path(importlib.import_module(name).__file__).resolve().parent
+    module = importlib.import_module(name)
+    if module.__file__ is None:
+        raise ImportError(f"{name} is a namespace package: its folder is not defined")
+    return Path(module.__file__).resolve().parent

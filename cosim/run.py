@@ -7,6 +7,7 @@ from . import interrupts, scenario
 from .master import Master, Result
 from .slave import FmuSlave
 from .ssp import SystemDescription
+from .values import convert
 
 
 def merge(base: Mapping[str, Mapping[str, Any]], overrides: Mapping[str, Mapping[str, Any]] | None
@@ -21,15 +22,13 @@ def merge(base: Mapping[str, Mapping[str, Any]], overrides: Mapping[str, Mapping
 def _check_values(slaves: Mapping[str, FmuSlave], values: Mapping[str, Mapping[str, Any]]) -> None:
     """Every value convertible to its variable's FMI type, before anything runs (ValueError naming
     ``component.variable``); unknown names are left to the master's checks."""
-    from .slave import _convert
-
     for comp, items in values.items():
         slave = slaves.get(comp)
         for name, value in items.items():
             if slave is not None and name in slave.variables:
                 var = slave.variables[name]
                 try:
-                    _convert(var, value)
+                    convert(var, value)
                 except ValueError as error:   # names the variable: "<name> = <value> is ..."
                     raise ValueError(f"parameter {comp}.{error}") from None
 
@@ -52,8 +51,9 @@ def _simulate(system, algorithm, parameters, stop_time, step, progress, stop_whe
     slaves: dict[str, FmuSlave] = {}
     try:
         for name, path in system.components.items():
-            if interrupts.pending() is not None:
-                raise interrupts.Interrupted(interrupts.pending())
+            signum = interrupts.pending()
+            if signum is not None:
+                raise interrupts.Interrupted(signum)
             try:
                 slaves[name] = FmuSlave(path, name)
             except ValueError as error:     # name the archive member, not the temporary folder

@@ -8,12 +8,13 @@ from __future__ import annotations
 
 import ctypes
 import shutil
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, Iterable, Mapping, Sequence
 
 from . import interrupts
+from .contract import Getter, Setter, Stepper
 from .files import unpack_folder
+from .values import Variable, convert
 
 #: True once this process has loaded a pythonfmu FMU (see :func:`exit_process`).
 _loaded = False
@@ -57,56 +58,6 @@ class FmuError(RuntimeError):
         super().__init__(f"{instance}: {call} returned fmi2{status.capitalize()}{when}{why}")
 
 
-@dataclass(frozen=True)
-class Variable:
-    name: str
-    vr: int
-    type: str            # Real, Integer, Boolean, String
-    causality: str
-    variability: str
-    unit: str | None
-    start: Any
-
-
-#: The range of fmi2Integer (a C int): larger values would wrap modulo 2**32 in the FMU.
-INT_MIN, INT_MAX = -2**31, 2**31 - 1
-
-
-def _integer(value: Any) -> int:
-    """``value`` as an exact int (ValueError, TypeError or OverflowError if it is not a whole number)."""
-    if isinstance(value, int) and not isinstance(value, bool):
-        return value
-    if isinstance(value, str) and value.strip().lstrip("+-").isdigit():
-        return int(value)                 # exact: float() would round integers beyond 2**53
-    number = float(value)
-    if number != int(number):
-        raise ValueError
-    return int(number)
-
-
-def _convert(var: Variable, value: Any) -> Any:
-    """``value`` as the Python value of ``var``'s FMI type, or ValueError naming the variable."""
-    try:
-        if var.type == "Real":
-            return float(value)
-        if var.type == "Integer":
-            number = _integer(value)
-        elif var.type == "Boolean":
-            if isinstance(value, str):
-                if value.lower() not in ("true", "false", "1", "0"):
-                    raise ValueError
-                return value.lower() in ("true", "1")
-            return bool(value)
-        else:
-            return str(value)
-    except (TypeError, ValueError, OverflowError):
-        raise ValueError(f"{var.name} = {value!r} is not a valid {var.type} value") from None
-    if not INT_MIN <= number <= INT_MAX:
-        raise ValueError(f"{var.name} = {value!r} is out of range: an FMI 2.0 Integer is 32-bit, "
-                         f"in [{INT_MIN}, {INT_MAX}]")
-    return number
-
-
 class FmuSlave:
     """An instance of a co-simulation FMU.
 
@@ -128,6 +79,8 @@ class FmuSlave:
         self.log: list[str] = []
         self.echo = echo_log
         self.time: float | None = None
+        self._alive = False             # instantiated and not yet freed
+        self._fatal = False             # an FMI call returned fmi2Fatal: no further call is allowed
         try:
             self.md = read_model_description(str(path), validate=True)
         except Exception as error:       # a corrupt archive, a broken or invalid modelDescription.xml
@@ -213,14 +166,14 @@ class FmuSlave:
         return [v.name for v in self.variables.values() if v.causality == causality]
 
     # -- life cycle -------------------------------------------------------------------------------
-    def set_values(self, values: dict[str, Any]) -> None:
+    def set_values(self, values: Mapping[str, Any]) -> None:
         """Set variables by name, each converted to its FMI type (one call per type)."""
         by_type: dict[str, tuple[list[int], list[Any]]] = {}
         for name, value in values.items():
             var = self.variable(name)
             vrs, vals = by_type.setdefault(var.type, ([], []))
             vrs.append(var.vr)
-            vals.append(_convert(var, value))
+            vals.append(convert(var, value))
         for kind, (vrs, vals) in by_type.items():
             setter = getattr(self.fmu, f"set{kind}")
             self._call(f"fmi2Set{kind}", lambda: setter(vrs, vals))
@@ -259,8 +212,8 @@ class FmuSlave:
         """fmi2Reset: the instance back to its state right after fmi2Instantiate (every variable at its
         start value), its log emptied, ready for ``setup`` again; used to reuse one instance for many
         runs (``cosim.sweep``). Not allowed after fmi2Fatal (FmuError)."""
-        if getattr(self, "_fatal", False) or not getattr(self, "_alive", False):
-            raise FmuError(self.name, "fmi2Reset", "fatal" if getattr(self, "_fatal", False) else "error",
+        if self._fatal or not self._alive:
+            raise FmuError(self.name, "fmi2Reset", "fatal" if self._fatal else "error",
                            self.time, ["the instance cannot be reset"])
         self._call("fmi2Reset", self.fmu.reset)
         self.log.clear()
@@ -268,11 +221,11 @@ class FmuSlave:
 
     def close(self) -> None:
         """Terminate and free the instance (errors while closing are ignored: nothing is left to save)."""
-        if getattr(self, "_alive", False):
+        if self._alive:
             self._alive = False
             # after fmi2Fatal no FMI function may be called (FMI 2.0, section 2.1.3): the instance is
             # left allocated (pythonfmu 0.7.0 corrupts the interpreter if it is freed then)
-            calls = () if getattr(self, "_fatal", False) else (self.fmu.terminate, self.fmu.freeInstance)
+            calls = () if self._fatal else (self.fmu.terminate, self.fmu.freeInstance)
             with interrupts.hold():
                 for fn in calls:
                     try:
@@ -294,27 +247,17 @@ class FmuSlave:
 
         return feedthrough(self.md)
 
-    # -- fast batched access ----------------------------------------------------------------------
-    def getter(self, kind: str, names: Sequence[str]):
-        """A function returning the ``kind`` (Real, Integer, Boolean) variables ``names`` with one call."""
+    # -- fast batched access (the master's per-step calls) ------------------------------------------
+    def getter(self, kind: str, names: Sequence[str]) -> Getter:
+        """A function returning the ``kind`` (Real, Integer, Boolean) variables ``names`` as a list,
+        with one fmi2Get<kind> call."""
         return self._batch(f"Get{kind}", names, _CTYPES[kind])
 
-    def setter(self, kind: str, names: Sequence[str]):
-        """A function setting the ``kind`` variables ``names`` from a sequence with one call."""
+    def setter(self, kind: str, names: Sequence[str]) -> Setter:
+        """A function setting the ``kind`` variables ``names`` from a sequence, with one fmi2Set<kind> call."""
         return self._batch(f"Set{kind}", names, _CTYPES[kind])
 
-    def real_getter(self, names: Sequence[str]):
-        """A function returning the Real variables ``names`` as a list, with one fmi2GetReal call."""
-        return self._batch("GetReal", names, ctypes.c_double)
-
-    def real_setter(self, names: Sequence[str]):
-        """A function setting the Real variables ``names`` from a sequence, with one fmi2SetReal call."""
-        return self._batch("SetReal", names, ctypes.c_double)
-
-    def boolean_getter(self, names: Sequence[str]):
-        return self._batch("GetBoolean", names, ctypes.c_int)
-
-    def _batch(self, kind: str, names: Sequence[str], ctype):
+    def _batch(self, kind: str, names: Sequence[str], ctype) -> Any:
         """One FMI call per use, straight to the shared library (fmpy's wrapper costs ~6 us a call);
         the status is checked here as fmpy would: above fmi2Warning raises :class:`FmuError`.
 
@@ -327,7 +270,7 @@ class FmuSlave:
         vr_array = (ctypes.c_uint * n)(*vrs)
         values = (ctype * n)()
         fn = ctypes.cast(getattr(self.fmu.dll, f"fmi2{kind}"), ctypes.CFUNCTYPE(ctypes.c_int))
-        fn.argtypes = None
+        fn.argtypes = None  # type: ignore[assignment]  # ctypes: None turns argument checks off
         component = ctypes.c_void_p(self.fmu.component)
         count = ctypes.c_size_t(n)
         name = f"fmi2{kind}"
@@ -350,7 +293,7 @@ class FmuSlave:
                 fail(status)
         return set_
 
-    def stepper(self):
+    def stepper(self) -> Stepper:
         """``do_step(time, step)`` straight to fmi2DoStep (status checked as in :meth:`_batch`)."""
         fn = self.fmu.dll.fmi2DoStep
         fn.restype = ctypes.c_int

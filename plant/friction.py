@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Iterable, Protocol, Sequence
+from typing import Any, Iterable, Mapping, Protocol, Sequence
 
 #: Road conditions as a factor on h(vr) of the LuGre model. Dry is Canudas de Wit's passenger tyre on
 #: dry asphalt (1). The other factors are the ratio of each surface's peak adhesion to dry asphalt's
@@ -184,7 +184,7 @@ def peak_table(model: FrictionModel, speeds: Iterable[float]) -> list[Peak]:
 FIG3_SPEEDS: tuple[float, ...] = tuple(float(v) for v in range(6, 31, 3))
 
 
-def make_friction(params: dict) -> FrictionModel:
+def make_friction(params: Mapping[str, Any]) -> FrictionModel:
     """The friction model that the parameter set ``params`` selects (see ``plant.parameters``)."""
     if params["friction_model"] == "inteco":
         return IntecoPolynomial()

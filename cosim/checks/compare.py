@@ -32,9 +32,9 @@ def signal_differences(result: np.ndarray, reference: np.ndarray,
     """Signal -> |result - reference| over the common rows, for every signal of ``names`` (default:
     every field of ``reference``, ``time`` included) that both results have, in that order."""
     n = common_rows(result, reference)
-    names = reference.dtype.names if names is None else names
+    ours, theirs = result.dtype.names or (), reference.dtype.names or ()
     return {name: abs_difference(result[name][:n], reference[name][:n])
-            for name in names if name in result.dtype.names and name in reference.dtype.names}
+            for name in (theirs if names is None else names) if name in ours and name in theirs}
 
 
 def first_beyond(difference: np.ndarray, limit: float = 0.0) -> int | None:
@@ -65,4 +65,4 @@ def worst(summaries: dict[str, dict[str, Any]]) -> str | None:
 
 def only_in_one(a: np.ndarray, b: np.ndarray) -> list[str]:
     """The signals recorded in one of the two results only, sorted."""
-    return sorted(set(a.dtype.names) ^ set(b.dtype.names))
+    return sorted(set(a.dtype.names or ()) ^ set(b.dtype.names or ()))

@@ -66,7 +66,7 @@ def run_problems(system, descriptions: Mapping[str, Any], components: Mapping[st
     import math
 
     from ..master import ConfigurationError, dependency_order
-    from ..slave import _convert
+    from ..values import convert
     from ..wiring import feedthrough
 
     problems = []
@@ -78,7 +78,7 @@ def run_problems(system, descriptions: Mapping[str, Any], components: Mapping[st
         for name, value in values.items():
             var = components[comp][name]
             try:
-                number = _convert(var, value)
+                number = convert(var, value)
             except ValueError as error:
                 problems.append(f"parameter {comp}.{error}")
                 continue

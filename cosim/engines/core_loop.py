@@ -67,7 +67,7 @@ def make_controller(name: str, params: Mapping[str, Any] | None = None) -> Contr
 
 def record_dtype() -> np.dtype:
     """The structured dtype of :func:`run`'s result: ``time``, then plant, reference, controller outputs."""
-    fields = [("time", np.float64)]
+    fields: list[tuple[str, type]] = [("time", np.float64)]
     for prefix, names in (("plant", PLANT_OUTPUTS), ("reference", REFERENCE_OUTPUTS),
                           ("controller", CONTROLLER_OUTPUTS)):
         fields += [(f"{prefix}.{n}", np.bool_ if n in _BOOLEAN else np.float64) for n in names]

@@ -178,7 +178,9 @@ def _child(job_path: str) -> None:
     sim = EcosSimulation(step_size=job["step"], ssp_path=job["ssp"])
     getters = {"Real": sim.get_real, "Integer": sim.get_integer, "Boolean": sim.get_bool, "String": sim.get_string}
     idents = [(name.replace(".", "::", 1), getters[t]) for name, t in columns]
-    rows, error, stopped_by = [], None, "stop time"
+    rows: list[list[Any]] = []
+    error: str | None = None
+    stopped_by: str | None = "stop time"
     stop_col = f"{job['stop_when'][0]}.{job['stop_when'][1]}" if job["stop_when"] else None
     stop_index = next((i for i, (n, _) in enumerate(columns) if n == stop_col), None)
     n_steps = int(round(job["stop"] / job["step"]))

@@ -129,8 +129,9 @@ def _samples(observer, slave: int, ref: int, count: int, kind: str) -> tuple[np.
     n = fn(ctypes.cast(observer.ptr(), ctypes.c_void_p), slave, ref, 0, count, values, steps, times)
     if n < 0:
         raise LibcosimError(f"cannot read the samples of slave {slave} variable {ref}: {_last_error()}")
-    return (np.frombuffer(values, dtype=np.float64 if kind == "Real" else np.intc)[:n].copy(),
-            np.frombuffer(steps, dtype=np.int64)[:n].copy(), np.frombuffer(times, dtype=np.int64)[:n].copy())
+    return (np.frombuffer(memoryview(values), dtype=np.float64 if kind == "Real" else np.intc)[:n].copy(),
+            np.frombuffer(memoryview(steps), dtype=np.int64)[:n].copy(),
+            np.frombuffer(memoryview(times), dtype=np.int64)[:n].copy())
 
 
 def _file_observer(log_dir: Path, config: Path):
@@ -188,7 +189,7 @@ def _component_order(system, slaves: dict[str, int]) -> list[str]:
 
     through = {name: feedthrough(read_model_description(str(fmu))) for name, fmu in system.components.items()}
     order = dependency_order(through, system.connections)
-    return order if set(order) == set(slaves) else sorted(slaves, key=slaves.get)
+    return order if set(order) == set(slaves) else sorted(slaves, key=lambda name: slaves[name])
 
 
 def _log_config(path: Path, booleans: list[_Var]) -> None:
@@ -218,7 +219,7 @@ def _stage(path: Path, system, into: Path) -> Path:
     if ssd.name != "SystemStructure.ssd":
         shutil.copyfile(ssd, target / "SystemStructure.ssd")
     for c in ET.parse(ssd).getroot().iter(f"{{{NS['ssd']}}}Component"):
-        dest = target / c.get("source")
+        dest = target / c.get("source", "")
         dest.parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(system.components[c.get("name")], dest)
     return target
@@ -351,7 +352,7 @@ def _step(loaded: _Loaded, last, booleans: list[_Var], stop_key: str | None) -> 
                          f"{_last_error().strip()}")
             break
         out.k += 1
-        row = {}
+        row: dict[str, Any] = {}
         for index, group in groups:
             got = last.last_boolean_values(index, [v.ref for v in group])
             row.update((f"{v.component}.{v.name}", bool(x)) for v, x in zip(group, got))

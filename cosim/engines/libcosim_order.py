@@ -97,8 +97,8 @@ class _Run:
         names = [c for c, _ in self.columns]
         if stop_when and f"{stop_when[0]}.{stop_when[1]}" not in names:
             stop_when = None
-        self.stop_key = f"{stop_when[0]}.{stop_when[1]}" if stop_when else None
-        self.stop_index = names.index(self.stop_key) if stop_when else None
+        self.stop_key = f"{stop_when[0]}.{stop_when[1]}" if stop_when else ""
+        self.stop_index = names.index(self.stop_key) if self.stop_key else None
         self.row: list[Any] = [0.0] * len(self.columns)
         self.pending: list[Any] | None = None
         self.rows: list[list[Any]] = []

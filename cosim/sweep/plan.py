@@ -89,7 +89,7 @@ class _Checker:
     def __init__(self, label: str, system):
         from fmpy import read_model_description
 
-        from ..slave import Variable
+        from ..values import Variable
 
         self.label = label
         self.variables: dict[str, dict[str, Variable]] = {}
@@ -116,11 +116,11 @@ class _Checker:
         return v
 
     def value(self, where: str, name: str, value: Any) -> None:
-        from ..slave import _convert
+        from ..values import convert
 
         v = self.variable(where, name)
         try:
-            converted = _convert(v, value)
+            converted = convert(v, value)
             table = self.tables[name.split(".", 1)[0]]
             if v.name in table:
                 table[v.name].check(converted)

@@ -86,8 +86,8 @@ def run_python_plant(path, parameters) -> np.ndarray:
     rows = []
     with FmuSlave(path, "plant") as fmu:
         fmu.initialize(parameters, stop_time=STOP)
-        get, stopped = fmu.real_getter(COLUMNS), fmu.boolean_getter(["stopped"])
-        set_torque, n = fmu.real_setter(["brake_torque"]), round(STOP / STEP)
+        get, stopped = fmu.getter("Real", COLUMNS), fmu.getter("Boolean", ["stopped"])
+        set_torque, n = fmu.setter("Real", ["brake_torque"]), round(STOP / STEP)
         k = 0
         while True:
             t = k * STEP
@@ -135,8 +135,8 @@ def run_python_table(path, inputs, outputs, rows, parameters) -> np.ndarray:
         kinds = {name: fmu.variable(name).type for name in outputs}
         reals = [n for n in outputs if kinds[n] == "Real"]
         bools = [n for n in outputs if kinds[n] == "Boolean"]
-        get_real, get_bool = fmu.real_getter(reals), fmu.boolean_getter(bools) if bools else (lambda: [])
-        set_inputs = fmu.real_setter(inputs)
+        get_real, get_bool = fmu.getter("Real", reals), fmu.getter("Boolean", bools) if bools else (lambda: [])
+        set_inputs = fmu.setter("Real", inputs)
         for k in range(len(rows)):
             values = dict(zip(reals, get_real())) | dict(zip(bools, get_bool()))
             out.append([k * STEP, *[float(values[n]) for n in outputs]])

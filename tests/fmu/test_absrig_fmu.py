@@ -55,9 +55,9 @@ def run_open_loop(path, parameters=None, max_time=6.0):
     with FmuSlave(path, "plant") as fmu:
         fmu.initialize(parameters or {})
         names = [n for n in fmu.names("output") if fmu.variable(n).type == "Real"]
-        get = fmu.real_getter(names)
-        stopped = fmu.boolean_getter(["stopped"])
-        set_torque = fmu.real_setter(["brake_torque"])
+        get = fmu.getter("Real", names)
+        stopped = fmu.getter("Boolean", ["stopped"])
+        set_torque = fmu.setter("Real", ["brake_torque"])
         rows, torques = [get()], []
         k = 0
         while not stopped()[0] and k * STEP < max_time:
@@ -133,7 +133,7 @@ def test_geometry_without_normal_force_is_refused(fmus):
 def test_nan_brake_torque_is_refused_and_loses_nothing(fmus):
     with FmuSlave(fmus["AbsRig"], "plant") as fmu:
         fmu.initialize()
-        get = fmu.real_getter(["omega1", "distance"])
+        get = fmu.getter("Real", ["omega1", "distance"])
         for k in range(10):
             fmu.set_values({"brake_torque": 2.0})
             fmu.do_step(k * STEP, STEP)

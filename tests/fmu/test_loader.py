@@ -89,8 +89,8 @@ def _run_slave(path, parameters, steps=300):
 
     with FmuSlave(path, "plant") as fmu:
         fmu.initialize(parameters, stop_time=1.0)
-        get = fmu.real_getter(["omega1", "omega2", "vehicle_speed", "slip", "distance"])
-        set_torque = fmu.real_setter(["brake_torque"])
+        get = fmu.getter("Real", ["omega1", "omega2", "vehicle_speed", "slip", "distance"])
+        set_torque = fmu.setter("Real", ["brake_torque"])
         rows = []
         for k in range(steps):
             rows.append(get())

@@ -5,6 +5,7 @@ y_k = x_k and the mock controller is a pure gain u = 2 y (with feedthrough), so 
 algorithm shows as an exact integer sequence.
 """
 from dataclasses import dataclass
+from typing import Any
 
 import pytest
 
@@ -70,14 +71,21 @@ class MockSlave:
             self.dirty = True
         return set_
 
+    def stepper(self):
+        return self.do_step
+
     def do_step(self, t, h):
         self.steps.append(t)
         self.state = self.update(self.state, self.inputs)
         self.held = self.law(self.state, self.inputs)
         self.dirty = False
 
+    def close(self):
+        self.calls.append("close")
 
-def make_system(algorithm, n=6, step=1e-3, **kw):
+
+def make_system(algorithm: str, n: int = 6, step: float = 1e-3, **kw: Any) -> tuple[Master, MockSlave, MockSlave]:
+    """The mock loop; typed, so that mypy checks MockSlave against cosim.contract.Slave (test_types.py)."""
     plant = MockSlave(["u"], ["y"], False, lambda x, i: {"y": x}, lambda x, i: x + i["u"], state=1.0,
                       booleans=["stopped"])
     ctrl = MockSlave(["y"], ["u"], True, lambda x, i: {"u": 2.0 * i["y"]}, lambda x, i: x)
@@ -137,9 +145,9 @@ def test_failure_keeps_rows_and_names_the_slave():
         if t >= 0.0035:
             raise RuntimeError("controller exploded")
         original(t, h)
-    ctrl.do_step = broken
+    ctrl.do_step = broken  # type: ignore[method-assign]  # the master calls stepper() when it starts
     r = master.run()
-    assert r.failed == "controller" and "controller exploded" in r.error
+    assert r.failed == "controller" and r.error is not None and "controller exploded" in r.error
     # the outputs at t = 4 ms were read before the step from 4 ms failed: rows 0..4 ms are kept
     assert r.data["time"].tolist() == [k * 1e-3 for k in range(5)]
 
@@ -152,7 +160,7 @@ def test_failure_keeps_rows_and_names_the_slave():
 ])
 def test_bad_configuration_is_refused(kwargs, message):
     plant = MockSlave(["u"], ["y"], False, lambda x, i: {"y": x}, lambda x, i: x)
-    base = dict(step=1e-3, stop_time=1.0)
+    base: dict[str, Any] = dict(step=1e-3, stop_time=1.0)
     base.update(kwargs)
     with pytest.raises(ConfigurationError, match=message.replace("(", r"\(")):
         Master({"plant": plant}, [], **base)

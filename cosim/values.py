@@ -1,0 +1,64 @@
+"""FMU variables and their values: one rule for turning a user's value into a variable's FMI type.
+
+The master, the CLI, the SSP reader, the sweep planner and ``validate`` all convert through
+:func:`convert`, so a value accepted in one place is accepted everywhere, with the same message when
+it is not.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+__all__ = ["Variable", "INT_MIN", "INT_MAX", "convert", "to_integer"]
+
+
+@dataclass(frozen=True)
+class Variable:
+    """One variable of an FMU's model description (FMI 2.0 type names)."""
+
+    name: str
+    vr: int
+    type: str            # Real, Integer, Boolean, String
+    causality: str
+    variability: str
+    unit: str | None
+    start: Any
+
+
+#: The range of fmi2Integer (a C int): larger values would wrap modulo 2**32 in the FMU.
+INT_MIN, INT_MAX = -2**31, 2**31 - 1
+
+
+def to_integer(value: Any) -> int:
+    """``value`` as an exact int (ValueError, TypeError or OverflowError if it is not a whole number)."""
+    if isinstance(value, int) and not isinstance(value, bool):
+        return value
+    if isinstance(value, str) and value.strip().lstrip("+-").isdigit():
+        return int(value)                 # exact: float() would round integers beyond 2**53
+    number = float(value)
+    if number != int(number):
+        raise ValueError
+    return int(number)
+
+
+def convert(var: Variable, value: Any) -> Any:
+    """``value`` as the Python value of ``var``'s FMI type, or ValueError naming the variable."""
+    try:
+        if var.type == "Real":
+            return float(value)
+        if var.type == "Integer":
+            number = to_integer(value)
+        elif var.type == "Boolean":
+            if isinstance(value, str):
+                if value.lower() not in ("true", "false", "1", "0"):
+                    raise ValueError
+                return value.lower() in ("true", "1")
+            return bool(value)
+        else:
+            return str(value)
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"{var.name} = {value!r} is not a valid {var.type} value") from None
+    if not INT_MIN <= number <= INT_MAX:
+        raise ValueError(f"{var.name} = {value!r} is out of range: an FMI 2.0 Integer is 32-bit, "
+                         f"in [{INT_MIN}, {INT_MAX}]")
+    return number
