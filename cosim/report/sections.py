@@ -14,7 +14,6 @@ import numpy as np
 from plant.friction import IntecoPolynomial
 
 from ..metrics import SETTLING_BAND
-
 from .analysis import (ABS_PHASE_KEYS, COMPARISONS, DISTANCE_GROUPS, Claim, cell, claims, grid_array, mean_std,
                        stats, v_eps_evidence)
 from .config import (DEFAULT_H, DEFAULT_N, FAITHFUL, GAUSS_SEIDEL, LABELS, MAIN_READING, NEAR_REFERENCE,
@@ -40,7 +39,8 @@ def mean_pm_std(report: Context, name: str, key: str, reading: str = MAIN_READIN
     return f"{f.format(mean)} ± {f.format(std)}"
 
 
-def verdict_of(claim: Claim | None) -> bool:
+def holds(claim: Claim | None) -> bool:
+    """Whether ``claim`` was found and holds."""
     return bool(claim and claim.holds)
 
 
@@ -89,8 +89,8 @@ def why_gpid_fields(report: Context) -> Fields:
     # the gray forecast near the reference acts as a derivative of gain Kp (H + (n - 1)/2) Ts
     gray_gain = param("gpid", "Kp") * (DEFAULT_H + (DEFAULT_N - 1) / 2) * param("gpid", "Ts")
     return {"evidence": nan_default(report.evidence),
-            "converges_faster": verdict_of(report.claim("GPID converges faster than PID", "constant", "gpid/pid")),
-            "fluctuates_less": verdict_of(report.claim("GPID fluctuates less than PID", "constant", "gpid/pid")),
+            "converges_faster": holds(report.claim("GPID converges faster than PID", "constant", "gpid/pid")),
+            "fluctuates_less": holds(report.claim("GPID fluctuates less than PID", "constant", "gpid/pid")),
             "reach_gpid": mean_pm_std(report, "gpid-constant", "reach_time"),
             "reach_pid": mean_pm_std(report, "pid-constant", "reach_time"),
             "gray_gain": gray_gain,
@@ -102,17 +102,16 @@ def why_gpid_fields(report: Context) -> Fields:
 
 def why_gsmc_fields(report: Context) -> Fields:
     text = "GSMC has less steady-state error than SMC"
-    constant = nan_default(report.control.get("constant", {}))
-    holds = verdict_of(report.claim(text, "constant", "gsmc/smc"))
-    return {"evidence": nan_default(report.evidence),
-            "constant_holds": holds, "velocity_holds": verdict_of(report.claim(text, "velocity", "gsmc/smc")),
+    control = report.control.get("constant", {})
+    constant_holds = holds(report.claim(text, "constant", "gsmc/smc"))
+    return {"evidence": nan_default(report.evidence), "constant_holds": constant_holds,
+            "velocity_holds": holds(report.claim(text, "velocity", "gsmc/smc")),
             "reach_smc": mean_pm_std(report, "smc-constant", "reach_time"),
-            "control_seeds": report.settings.control_seeds, "constant": constant,
+            "control_seeds": report.settings.control_seeds, "constant": nan_default(control),
             "velocity": nan_default(report.control.get("velocity", {})),
             # the claim holds but the SMC with half its boundary layer (nearly) matches the GSMC
-            "halving_does_as_much": holds and report.control.get("constant", {}).get(
-                "smc_half_delta.late_mean_error", math.inf)
-            <= 1.5 * report.control.get("constant", {}).get("gsmc.late_mean_error", 0.0) + 1e-4}
+            "halving_does_as_much": constant_holds and control.get("smc_half_delta.late_mean_error", math.inf)
+            <= 1.5 * control.get("gsmc.late_mean_error", 0.0) + 1e-4}
 
 
 def why_distances_fields(report: Context) -> Fields:
@@ -122,7 +121,7 @@ def why_distances_fields(report: Context) -> Fields:
     spread = {g: c.numbers["spread"] if c else None for g, c in groups.items()}
     return {"evidence": nan_default(report.evidence), "spread_all": spread["all four"] if found else None,
             "spread_pid": spread["PID, GPID"], "spread_smc": spread["SMC, GSMC"],
-            "all_within": verdict_of(groups["all four"])}
+            "all_within": holds(groups["all four"])}
 
 
 def why_tracking_fields(report: Context) -> Fields:
