@@ -9,11 +9,11 @@ A template is Markdown with fields: ``{{ name }}`` is a value of the section's a
   of REPORT.md;
 * a line that holds nothing but ``{% ... %}`` or ``{# ... #}`` tags leaves no line behind.
 
-Besides ``fmt``, the filters ``sci`` (1e-05 as 1e-5), ``duration`` (seconds as 3m05s), ``cell`` (text of a
-Markdown table cell) and ``basename``, and the function ``param(controller, name)`` (a controller
-parameter's default) are there; ``macros.md`` holds the shared pieces (a picture or the note that it
-is missing, the first n seeds in words, a robustness verdict in words). A field that the analysis does
-not provide is an error (``StrictUndefined``), not an empty string.
+Besides ``fmt``, the filters ``sci`` (shortest form, no padded exponent), ``duration`` (seconds in
+minutes and seconds), ``cell`` (text of a Markdown table cell) and ``basename``, and the function
+``param(controller, name)`` (a controller parameter's default) are there; ``macros.md`` holds the shared
+pieces (a picture or the note that it is missing, the first n seeds in words, a robustness verdict in
+words). A field that the analysis does not provide is an error (``StrictUndefined``), not an empty string.
 Jinja2 is used rather than ``str.format`` because the text needs conditions and loops (a claim that
 holds or not, one sentence per reading) and it is already installed with Dask's ``distributed``.
 """
