@@ -2,25 +2,72 @@
 
 Each folder of ``tests/`` is a tier with a marker of the same name (``unit``, ``fmu``, ``system``,
 ``external``), so ``python -m pytest -m unit`` picks one; docs/TESTING.md lists them.
+
+Fixtures every tier may use:
+
+* ``fmus``: name -> path of every built FMU (``build/fmus`` of the checkout, built if out of date);
+* ``packed``: system name -> its packed ``.ssp`` in ``build/ssp`` (as ``abs-cosim build`` packs it);
+* ``cli``: runs ``python -m cosim.cli`` in a fresh interpreter from the checkout, each call with its
+  own empty TMPDIR that must still be empty when the call has ended (:class:`Cli`).
+
+With ``ABS_COSIM_NO_SKIP`` set (``.ci/run`` sets it to ``external``), a skipped test of a tier listed
+there fails the session: CI must never skip the host matrix silently.
 """
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tempfile
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 TIERS = ("unit", "fmu", "system", "external")
+#: The environment of a CLI call: the checkout importable, one BLAS thread (the machine is shared).
+CLI_ENV = {**os.environ, "PYTHONPATH": str(ROOT), "OPENBLAS_NUM_THREADS": "1"}
 _status = {"code": 0}
+_skipped: list[str] = []
+
+
+def tier(item) -> str | None:
+    name = Path(str(item.fspath)).parent.name
+    return name if name in TIERS else None
 
 
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        tier = Path(str(item.fspath)).parent.name
-        if tier in TIERS:
-            item.add_marker(getattr(pytest.mark, tier))
+        if tier(item):
+            item.add_marker(getattr(pytest.mark, tier(item)))
+
+
+def no_skip_tiers() -> set[str]:
+    """The tiers whose skipped tests fail the session (``ABS_COSIM_NO_SKIP``: comma-separated, or ``all``)."""
+    value = os.environ.get("ABS_COSIM_NO_SKIP", "")
+    names = {v.strip() for v in value.split(",") if v.strip()}
+    return set(TIERS) if "all" in names else names
+
+
+def pytest_runtest_logreport(report):
+    if report.skipped and not hasattr(report, "wasxfail") and no_skip_tiers():
+        folder = Path(report.fspath).parent.name
+        if folder in no_skip_tiers():
+            reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else str(report.longrepr)
+            _skipped.append(f"{report.nodeid}: {reason}")
+
+
+def pytest_terminal_summary(terminalreporter):
+    if _skipped:
+        terminalreporter.section("skipped where ABS_COSIM_NO_SKIP forbids it", red=True)
+        for line in _skipped:
+            terminalreporter.line(line)
 
 
 def pytest_sessionfinish(session, exitstatus):
-    _status["code"] = int(exitstatus)
+    if _skipped and int(exitstatus) == 0:
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
+    _status["code"] = int(session.exitstatus)
 
 
 @pytest.hookimpl(trylast=True)
@@ -40,3 +87,61 @@ def fmus():
     from cosim.build import build_all
 
     return {p.stem: p for p in build_all(ROOT / "build" / "fmus")}
+
+
+@pytest.fixture(scope="session")
+def packed(fmus):
+    """System name -> its ``.ssp``, packed into build/ssp as ``abs-cosim build`` does (skipped when
+    up to date)."""
+    from cosim import registry
+    from cosim.ssp import pack
+
+    return {name: pack(name, ROOT / "build" / "ssp", fmu_dir=ROOT / "build" / "fmus")[0]
+            for name in registry.SYSTEMS}
+
+
+class Cli:
+    """``python -m cosim.cli ARGS`` from the checkout in a fresh interpreter.
+
+    Every call gets a new, empty TMPDIR; after the call it must still be empty (an AssertionError
+    names what was left), unless ``tmp_ok=True``. ``env`` adds to :data:`CLI_ENV`; ``cwd`` defaults
+    to the checkout (where the CLI builds into ``build/``)."""
+
+    def __init__(self, scratch: Path):
+        self.scratch = scratch
+
+    def _tmpdir(self) -> Path:
+        return Path(tempfile.mkdtemp(prefix="tmpdir-", dir=self.scratch))
+
+    def _env(self, env: dict | None, tmpdir: Path) -> dict:
+        return {**CLI_ENV, "TMPDIR": str(tmpdir), **(env or {})}
+
+    def __call__(self, *args, env: dict | None = None, cwd: Path = ROOT, timeout: float = 300,
+                 tmp_ok: bool = False, input: str | None = None) -> subprocess.CompletedProcess:
+        tmpdir = self._tmpdir()
+        p = subprocess.run([sys.executable, "-m", "cosim.cli", *map(str, args)], cwd=cwd,
+                           env=self._env(env, tmpdir), capture_output=True, text=True, timeout=timeout,
+                           input=input)
+        if not tmp_ok:
+            self.assert_empty(tmpdir, p)
+        return p
+
+    def popen(self, *args, env: dict | None = None, cwd: Path = ROOT, **kwargs) -> subprocess.Popen:
+        """The call started, not waited for; ``proc.tmpdir`` is its TMPDIR (check it with
+        :meth:`assert_empty` once it has ended)."""
+        tmpdir = self._tmpdir()
+        kwargs = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, "text": True, **kwargs}
+        proc = subprocess.Popen([sys.executable, "-m", "cosim.cli", *map(str, args)], cwd=cwd,
+                                env=self._env(env, tmpdir), **kwargs)
+        proc.tmpdir = tmpdir
+        return proc
+
+    @staticmethod
+    def assert_empty(tmpdir: Path, p=None) -> None:
+        left = sorted(os.listdir(tmpdir))
+        assert left == [], f"temporary files left in TMPDIR: {left}" + (f"; stderr: {p.stderr}" if p else "")
+
+
+@pytest.fixture(scope="session")
+def cli(tmp_path_factory) -> Cli:
+    return Cli(tmp_path_factory.mktemp("cli"))

@@ -47,11 +47,6 @@ def cached(key, make):
     return _cache[key]
 
 
-@pytest.fixture(scope="module")
-def packed(fmus):
-    return {name: ssp.pack(name, ROOT / "build" / "ssp", fmu_dir=ROOT / "build" / "fmus")[0] for name in SYSTEMS}
-
-
 def master(packed, name, algorithm="jacobi"):
     def run():
         with ssp.read_system(packed[name]) as system:

@@ -28,7 +28,7 @@ import pytest
 from cosim.checks import engines
 from cosim.engines import libcosim
 from cosim import registry, scenario
-from cosim.ssp import pack, read_system
+from cosim.ssp import read_system
 
 ROOT = Path(__file__).resolve().parents[2]
 NAMES = list(registry.SYSTEMS)
@@ -36,12 +36,6 @@ SHORT = 0.3                     # [s] stop time of the eight short comparisons
 FULL = "gsmc-constant"          # the system run to standstill
 
 _reports: dict = {}
-
-
-@pytest.fixture(scope="module")
-def packed(fmus):
-    """System name -> its packed .ssp (with the FMUs of this session's build)."""
-    return {name: pack(name, ROOT / "build" / "ssp", fmu_dir=ROOT / "build" / "fmus")[0] for name in NAMES}
 
 
 def report(packed, name, stop=SHORT):

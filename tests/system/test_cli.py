@@ -11,8 +11,6 @@ import csv
 import os
 import re
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -22,13 +20,7 @@ from cosim import metrics
 from cosim import registry
 
 ROOT = Path(__file__).resolve().parents[2]
-ENV = {**os.environ, "PYTHONPATH": str(ROOT), "OPENBLAS_NUM_THREADS": "1"}
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-
-
-def cli(*args, timeout=120):
-    return subprocess.run([sys.executable, "-m", "cosim.cli", *map(str, args)], cwd=ROOT, env=ENV,
-                          capture_output=True, text=True, timeout=timeout)
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -58,7 +50,7 @@ def assert_ok(p):
 
 
 @pytest.fixture(scope="module")
-def default_run():
+def default_run(cli):
     p = cli("run")
     assert_ok(p)
     return p
@@ -74,7 +66,7 @@ def test_run_default_is_gsmc_constant_and_prints_the_metrics_table(default_run):
     assert default_run.stderr == ""
 
 
-def test_run_writes_the_results_csv(tmp_path, default_run):
+def test_run_writes_the_results_csv(cli, tmp_path, default_run):
     out = tmp_path / "out.csv"
     p = cli("run", "-o", out)
     assert_ok(p)
@@ -93,7 +85,7 @@ def test_run_writes_the_results_csv(tmp_path, default_run):
     assert sorted(os.listdir(tmp_path)) == ["out.csv"], "no temporary file left behind"
 
 
-def test_run_plot_writes_a_png(tmp_path):
+def test_run_plot_writes_a_png(cli, tmp_path):
     png = tmp_path / "slip.png"
     p = cli("run", "--plot", png)
     assert_ok(p)
@@ -102,7 +94,7 @@ def test_run_plot_writes_a_png(tmp_path):
     assert sorted(os.listdir(tmp_path)) == ["slip.png"]
 
 
-def test_run_param_changes_the_result(tmp_path, default_run):
+def test_run_param_changes_the_result(cli, tmp_path, default_run):
     out = tmp_path / "quiet.csv"
     p = cli("run", "--param", "plant.noise_power=0", "--param", "controller.H=5", "-o", out)
     assert_ok(p)
@@ -112,27 +104,27 @@ def test_run_param_changes_the_result(tmp_path, default_run):
     assert np.array_equal(values[:, header.index("plant.slip_measured")], values[:, header.index("plant.slip")])
 
 
-def test_run_controller_and_reference_pick_the_named_system():
+def test_run_controller_and_reference_pick_the_named_system(cli):
     p = cli("run", "--controller", "pid", "--reference", "velocity")
     assert_ok(p)
     assert p.stdout.startswith("pid-velocity: jacobi")
     assert 10.0 < stopping_distance(p.stdout) < 40.0
 
 
-def test_run_v0_50_stops_shorter_than_from_70(default_run):
+def test_run_v0_50_stops_shorter_than_from_70(cli, default_run):
     p = cli("run", "--v0", 50)
     assert_ok(p)
     assert 0 < stopping_distance(p.stdout) < stopping_distance(default_run.stdout)
 
 
-def test_run_from_an_ssp_path_with_gauss_seidel():
+def test_run_from_an_ssp_path_with_gauss_seidel(cli):
     assert_ok(cli("build"))      # the packed .ssp is a build product: make it, do not assume it
     p = cli("run", "build/ssp/smc-velocity.ssp", "--algorithm", "gauss-seidel")
     assert_ok(p)
     assert p.stdout.startswith("smc-velocity: gauss-seidel")
 
 
-def test_failure_after_the_start_writes_the_rows_beside_the_output_and_exits_1(tmp_path):
+def test_failure_after_the_start_writes_the_rows_beside_the_output_and_exits_1(cli, tmp_path):
     """Ts = 2 ms: the controller FMU holds over the first 1 ms step (shorter than a sample, as a last
     step would be: fmus/abs_cosim_fmi.py) and refuses the second; the rows of t = 0 and 1 ms go to
     out.failed.csv, and the previous out.csv is left as it was."""
@@ -150,7 +142,7 @@ def test_failure_after_the_start_writes_the_rows_beside_the_output_and_exits_1(t
 
 
 # -- validate -----------------------------------------------------------------------------------
-def test_validate_an_fmu_and_an_ssd(fmus):
+def test_validate_an_fmu_and_an_ssd(cli, fmus):
     p = cli("validate", str(fmus["AbsRig"]), "ssp/gsmc-constant/SystemStructure.ssd")
     assert_ok(p)
     assert "0 problem(s) in 2 file(s)" in p.stdout
@@ -179,7 +171,7 @@ WIRING = {
 }
 
 
-def test_validate_counts_the_problems_of_a_broken_ssd(tmp_path):
+def test_validate_counts_the_problems_of_a_broken_ssd(cli, tmp_path):
     """Two wrong connections (a variable that does not exist, a Boolean into a Real) -> exit 2."""
     ssd = broken_system(tmp_path, "two", WIRING["no-variable"][0],
                         ('startConnector="omega1_measured"', 'startConnector="stopped"'))
@@ -191,7 +183,7 @@ def test_validate_counts_the_problems_of_a_broken_ssd(tmp_path):
     assert "Traceback" not in p.stderr
 
 
-def test_validate_reports_a_schema_problem(tmp_path):
+def test_validate_reports_a_schema_problem(cli, tmp_path):
     ssd = broken_system(tmp_path, "schema", ("<ssd:Elements>", "<ssd:Elements><ssd:Bogus />"))
     good = ROOT / "build" / "fmus" / "AbsRig.fmu"
     p = cli("validate", ssd, good)
@@ -229,7 +221,7 @@ BAD = {
 
 
 @pytest.mark.parametrize("case", list(BAD))
-def test_bad_input_is_one_line_no_traceback_nothing_written(tmp_path, case):
+def test_bad_input_is_one_line_no_traceback_nothing_written(cli, tmp_path, case):
     args, expected = BAD[case]
     if isinstance(args, str):
         args = ["run", broken_system(tmp_path, "system", *WIRING[args])]
@@ -247,7 +239,7 @@ def test_bad_input_is_one_line_no_traceback_nothing_written(tmp_path, case):
     assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before, "files left behind"
 
 
-def test_unwritable_output_path_is_refused_before_running():
+def test_unwritable_output_path_is_refused_before_running(cli):
     p = cli("run", "-o", "/nonexistent_dir/x.csv")
     assert p.returncode == 2
     assert "Traceback" not in p.stderr
@@ -258,7 +250,7 @@ def test_unwritable_output_path_is_refused_before_running():
 
 
 @pytest.mark.parametrize("where", ["before", "after"])
-def test_debug_shows_the_traceback(where):
+def test_debug_shows_the_traceback(cli, where):
     args = ["--debug", "run", "nosuch"] if where == "before" else ["run", "nosuch", "--debug"]
     p = cli(*args)
     assert p.returncode != 0
@@ -268,21 +260,21 @@ def test_debug_shows_the_traceback(where):
 
 # -- help ---------------------------------------------------------------------------------------
 @pytest.mark.parametrize("command", ["build", "run", "validate", "export", "report", "plot-friction"])
-def test_every_command_help_has_examples(command):
+def test_every_command_help_has_examples(cli, command):
     p = cli(command, "--help")
     assert_ok(p)
     assert "examples:" in p.stdout
     assert f"abs-cosim {command}" in p.stdout.split("examples:", 1)[1]
 
 
-def test_top_level_help_lists_the_commands():
+def test_top_level_help_lists_the_commands(cli):
     p = cli("--help")
     assert_ok(p)
     for command in ("build", "run", "validate", "export", "report", "plot-friction"):
         assert command in p.stdout
 
 
-def test_plot_friction_writes_the_png_and_prints_the_peak_table(tmp_path):
+def test_plot_friction_writes_the_png_and_prints_the_peak_table(cli, tmp_path):
     """The friction picture: the Inteco peak (docs/MODEL.md, "Friction": 0.1875, 0.3954) and the LuGre rows of Fig. 3."""
     out = tmp_path / "friction.png"
     p = cli("plot-friction", "-o", out)

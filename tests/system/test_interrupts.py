@@ -6,36 +6,32 @@ run "failed" and its partial rows replaced the previous output (16 of 65). Now (
 the signal is held while FMUs run, the master stops between two steps, the FMUs are freed, and the
 rows so far go to ``<output stem>.interrupted.csv``; the exit code is 128 + the signal number.
 
-Each try is a fresh ``python -m cosim.cli run --v0 300`` (about 6900 steps: a longer window while the
-FMUs step), signalled at a random time between the moment it handles SIGTERM (the CLI's first act,
-read from /proc/<pid>/status by cosim.interrupts.handles; before it the interpreter itself is still
-starting and ends the default way, with nothing loaded or written) and the duration of the reference
-run (tries that finish first exit 0 and write the same result).
-12 tries per signal, 24 in all, so an outcome that happens in 1 of 8 tries is missed with probability
-(7/8)^24 < 5 %. The random times are seeded so that a failure can be replayed.
+Each signal is sent at a point the test observes from outside, so every try lands where it is meant
+to (no random delays):
+
+* **while stepping**: stderr is a terminal (a pty), so the run draws its progress bar; the signal is
+  sent once the bar shows 10 % (``run --v0 300``: ~6900 steps, the bar moves every 2 % of the stop
+  time), i.e. between two steps of a run that has hundreds of steps to go;
+* **while the FMUs are unpacked**: the signal is sent as soon as the first ``abs-cosim-*`` unpack
+  folder appears in the run's own TMPDIR (FMUs are unpacked there, one per component, before t_0).
+
+Expected: exit 128 + signal, no traceback, the previous output byte for byte, nothing left in
+TMPDIR; while stepping, the rows so far are the first rows of the full run (the run is
+deterministic) and there are at least as many as the bar had shown.
 """
 import hashlib
 import os
-import random
+import pty
+import re
+import select
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 
-from cosim.interrupts import wait_until_handled
-
-ROOT = Path(__file__).resolve().parents[2]
-ENV = {**os.environ, "PYTHONPATH": str(ROOT), "OPENBLAS_NUM_THREADS": "1"}
-TRIES = 12
 RUN = ("run", "--v0", 300)
-
-
-def run_cli(*args):
-    return subprocess.Popen([sys.executable, "-m", "cosim.cli", *map(str, args)], cwd=ROOT, env=ENV,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+SIGNALS = pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 
 
 def digest(path: Path) -> str:
@@ -43,43 +39,93 @@ def digest(path: Path) -> str:
 
 
 @pytest.fixture(scope="module")
-def reference(fmus, tmp_path_factory):
-    """The full result of the default run: what ``-o`` holds before every interrupted try."""
+def reference(cli, fmus, tmp_path_factory):
+    """The full result of the run: what ``-o`` holds before every interrupted try."""
     out = tmp_path_factory.mktemp("reference") / "results.csv"
-    start = time.perf_counter()
-    p = run_cli(*RUN, "-o", out)
-    p.communicate(timeout=120)
-    assert p.returncode == 0
-    return out.read_text(), time.perf_counter() - start
+    p = cli(*RUN, "-o", out)
+    assert p.returncode == 0, p.stderr
+    return out.read_text()
 
 
-@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-def test_a_signal_during_run_stops_cleanly_and_keeps_the_previous_output(reference, tmp_path, signum):
-    reference, duration = reference
-    rng = random.Random(signum)
-    out = tmp_path / "results.csv"
-    partial = tmp_path / "results.interrupted.csv"
-    reference_rows = reference.splitlines()
-    outcomes = []
-    for _ in range(TRIES):
-        out.write_text(reference)
-        partial.unlink(missing_ok=True)
-        before = digest(out)
-        p = run_cli(*RUN, "-o", out)
-        wait_until_handled(p, signal.SIGTERM)
+def read_until(fd: int, pattern: str, proc, timeout: float = 120.0) -> str:
+    """Read the pty ``fd`` until ``pattern`` matches what was read (or the process ends)."""
+    text, started = "", time.perf_counter()
+    while not re.search(pattern, text):
+        assert proc.poll() is None, f"ended with {proc.returncode} before {pattern!r}: {text!r}"
+        assert time.perf_counter() - started < timeout, f"no {pattern!r} within {timeout} s: {text!r}"
+        ready, _, _ = select.select([fd], [], [], 0.5)
+        if ready:
+            text += os.read(fd, 4096).decode(errors="replace")
+    return text
+
+
+def drain(fd: int) -> str:
+    text = ""
+    while select.select([fd], [], [], 0.2)[0]:
         try:
-            p.wait(timeout=rng.uniform(0.0, max(duration, 0.3)))
-        except subprocess.TimeoutExpired:
-            p.send_signal(signum)
-        _, stderr = p.communicate(timeout=30)      # a hang guard, not a speed check
-        outcomes.append(p.returncode)
-        assert p.returncode in (0, 128 + signum), stderr      # never a crash (negative: killed by a signal)
-        assert "Traceback" not in stderr
-        assert digest(out) == before, stderr                   # the run is deterministic: rc 0 rewrites the same
-        if p.returncode and partial.exists():
-            rows = partial.read_text().splitlines()
-            # all rows when the signal came after the last step, before the run returned
-            assert 1 <= len(rows) - 1 <= len(reference_rows) - 1
-            assert rows == reference_rows[:len(rows)]          # the rows so far are the full run's first rows
-            assert f"{partial}" in stderr
-    assert outcomes.count(128 + signum) >= TRIES // 2, outcomes   # most tries were really interrupted
+            chunk = os.read(fd, 4096)
+        except OSError:         # EIO: the child has closed its end
+            break
+        if not chunk:
+            break
+        text += chunk.decode(errors="replace")
+    return text
+
+
+@SIGNALS
+def test_a_signal_while_stepping_stops_between_steps_and_keeps_the_previous_output(cli, reference, tmp_path,
+                                                                                   signum):
+    out = tmp_path / "results.csv"
+    out.write_text(reference)
+    before = digest(out)
+    master, child = pty.openpty()
+    try:
+        p = cli.popen(*RUN, "-o", out, stderr=child)
+        os.close(child)
+        shown = read_until(master, r"\] +([1-9]\d)% ", p)      # the bar at 10 % or more
+        percent = int(re.findall(r"\] +(\d+)% ", shown)[-1])
+        p.send_signal(signum)
+        stdout, _ = p.communicate(timeout=60)                  # a hang guard, not a speed check
+        stderr = drain(master)
+    finally:
+        os.close(master)
+    assert p.returncode == 128 + signum, (stdout, stderr)
+    assert "Traceback" not in stderr
+    assert digest(out) == before, "the previous output was touched"
+    partial = tmp_path / "results.interrupted.csv"
+    rows, reference_rows = partial.read_text().splitlines(), reference.splitlines()
+    assert rows == reference_rows[:len(rows)], "the rows so far are the full run's first rows"
+    stop_time = 10.0                                   # the SSD's; the bar is a fraction of it
+    assert (len(rows) - 1) * 1e-3 >= percent / 100 * stop_time - 1e-3
+    assert len(rows) < len(reference_rows), "stopped before the end"
+    assert f"interrupted by {signal.Signals(signum).name}" in stderr and str(partial) in stderr
+    cli.assert_empty(p.tmpdir)
+
+
+@SIGNALS
+def test_a_signal_while_the_fmus_are_unpacked_leaves_nothing(cli, reference, tmp_path, signum):
+    out = tmp_path / "results.csv"
+    out.write_text(reference)
+    before = digest(out)
+    p = cli.popen(*RUN, "-o", out)
+    started = time.perf_counter()
+    while not any(name.startswith("abs-cosim-") for name in os.listdir(p.tmpdir)):
+        assert p.poll() is None, p.communicate()
+        assert time.perf_counter() - started < 120, "no FMU was unpacked"
+        time.sleep(0.001)
+    p.send_signal(signum)
+    stdout, stderr = p.communicate(timeout=60)
+    assert p.returncode == 128 + signum, (stdout, stderr)
+    assert "Traceback" not in stderr
+    assert digest(out) == before
+    assert not (tmp_path / "results.interrupted.csv").exists(), "no rows were computed"
+    cli.assert_empty(p.tmpdir)
+
+
+def test_the_same_run_uninterrupted_writes_the_reference(cli, reference, tmp_path):
+    """The control: without a signal the same command exits 0 with the same rows (so the checks
+    above compare with a deterministic result)."""
+    out = tmp_path / "results.csv"
+    p = cli(*RUN, "-o", out)
+    assert p.returncode == 0, p.stderr
+    assert out.read_text() == reference

@@ -18,25 +18,8 @@ ENV = {**os.environ, "PYTHONPATH": str(ROOT), "OPENBLAS_NUM_THREADS": "1"}
 
 
 @pytest.fixture
-def cli(tmp_path):
-    """Run the CLI with a private TMPDIR; afterwards that TMPDIR must hold nothing."""
-    tmpdir = tmp_path / "tmpdir"
-    tmpdir.mkdir()
-
-    def call(*args, stdin=None):
-        p = subprocess.run([sys.executable, "-m", "cosim.cli", *map(str, args)], cwd=ROOT,
-                           env={**ENV, "TMPDIR": str(tmpdir)}, capture_output=True, text=True, timeout=300)
-        assert sorted(os.listdir(tmpdir)) == [], f"temporary files left: {os.listdir(tmpdir)}"
-        return p
-    return call
-
-
-@pytest.fixture(scope="module")
-def packed(fmus):
-    p = subprocess.run([sys.executable, "-m", "cosim.cli", "build"], cwd=ROOT, env=ENV, capture_output=True,
-                       text=True, timeout=600)
-    assert p.returncode == 0, p.stderr
-    return ROOT / "build" / "ssp" / "gsmc-constant.ssp"
+def gsmc(packed):
+    return packed["gsmc-constant"]
 
 
 def one_error_line(p, *words):
@@ -60,7 +43,7 @@ def one_error_line(p, *words):
     (("export", "--stop-time", "nan", "-o", "{tmp}/x.fmu"), ("--stop-time nan",)),
     (("report", "-o", "{tmp}/file.txt", "--quick"), ("not a folder",)),
 ], ids=lambda v: " ".join(v) if isinstance(v, tuple) and v and v[0] in ("run", "plot-friction", "export", "report") else "")
-def test_bad_options_are_refused_before_anything_runs(cli, packed, tmp_path, args, words):
+def test_bad_options_are_refused_before_anything_runs(cli, gsmc, tmp_path, args, words):
     (tmp_path / "file.txt").write_text("a file, not a folder")
     p = cli(*[a.replace("{tmp}", str(tmp_path)) for a in args])
     assert p.returncode == 2, p.stderr
@@ -68,7 +51,7 @@ def test_bad_options_are_refused_before_anything_runs(cli, packed, tmp_path, arg
     assert not (tmp_path / "x.fmu").exists() and not (tmp_path / "f").exists()
 
 
-def test_the_same_file_for_results_and_plot_is_refused(cli, packed, tmp_path):
+def test_the_same_file_for_results_and_plot_is_refused(cli, gsmc, tmp_path):
     (tmp_path / "a.png").write_text("previous")
     p = cli("run", "-o", tmp_path / "a.png", "--plot", tmp_path / "a.png")
     assert p.returncode == 2
@@ -77,7 +60,7 @@ def test_the_same_file_for_results_and_plot_is_refused(cli, packed, tmp_path):
 
 
 @pytest.mark.skipif(not os.path.exists("/dev/full"), reason="no /dev/full on this machine")
-def test_a_full_device_is_an_error_naming_it_and_stays_a_device(cli, packed):
+def test_a_full_device_is_an_error_naming_it_and_stays_a_device(cli, gsmc):
     """-o /dev/full: written in place (never renamed over: as root that replaced the device node)."""
     import stat
 
@@ -87,7 +70,7 @@ def test_a_full_device_is_an_error_naming_it_and_stays_a_device(cli, packed):
     assert stat.S_ISCHR(os.stat("/dev/full").st_mode)
 
 
-def test_a_closed_pipe_ends_the_output_quietly(packed, tmp_path):
+def test_a_closed_pipe_ends_the_output_quietly(gsmc, tmp_path):
     """``abs-cosim run | head -1``: the reader leaves after one line; no error, no traceback."""
     p = subprocess.Popen([sys.executable, "-m", "cosim.cli", "run"], cwd=ROOT, env=ENV,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -139,10 +122,10 @@ BROKEN = {
 }
 
 
-def test_a_broken_fmu_is_named_as_the_archive_member(cli, packed, tmp_path):
+def test_a_broken_fmu_is_named_as_the_archive_member(cli, gsmc, tmp_path):
     """The error names ``broken.ssp:resources/AbsRig.fmu`` and the component, not the temporary folder
     the archive was unpacked into."""
-    ssp = repack(variant(packed, tmp_path / "system", BROKEN["broken-fmu"][0]), tmp_path / "broken.ssp")
+    ssp = repack(variant(gsmc, tmp_path / "system", BROKEN["broken-fmu"][0]), tmp_path / "broken.ssp")
     p = cli("run", ssp)
     assert p.returncode == 2, p.stderr
     one_error_line(p, f"plant: {ssp}:resources/AbsRig.fmu is not a valid FMU")
@@ -158,9 +141,9 @@ def repack(folder: Path, out: Path) -> Path:
 
 
 @pytest.mark.parametrize("case", list(BROKEN))
-def test_validate_reports_what_run_refuses(cli, packed, tmp_path, case):
+def test_validate_reports_what_run_refuses(cli, gsmc, tmp_path, case):
     change, words, run_code = BROKEN[case]
-    ssp = repack(variant(packed, tmp_path / "system", change), tmp_path / f"{case}.ssp")
+    ssp = repack(variant(gsmc, tmp_path / "system", change), tmp_path / f"{case}.ssp")
     p = cli("validate", ssp)
     assert p.returncode >= 1, p.stdout
     assert all(w in p.stdout for w in words), p.stdout
@@ -169,9 +152,9 @@ def test_validate_reports_what_run_refuses(cli, packed, tmp_path, case):
     one_error_line(p, *words)
 
 
-def test_a_corrupt_archive_member_is_named(cli, packed, tmp_path):
-    data = bytearray(packed.read_bytes())
-    with zipfile.ZipFile(packed) as zf:
+def test_a_corrupt_archive_member_is_named(cli, gsmc, tmp_path):
+    data = bytearray(gsmc.read_bytes())
+    with zipfile.ZipFile(gsmc) as zf:
         info = zf.getinfo("SystemStructure.ssd")
     start = info.header_offset + 30 + len(info.filename) + len(info.extra)
     for i in range(start + 10, start + 60):          # inside the member's compressed data

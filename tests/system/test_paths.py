@@ -8,23 +8,11 @@ when TMPDIR is not ASCII). Expected numbers: the same system run the plain way -
 nothing in the computation, so every column is equal, bit for bit, to the default run's.
 """
 import csv
-import os
 import stat
-import subprocess
-import sys
 import zipfile
 from pathlib import Path
 
 import pytest
-
-ROOT = Path(__file__).resolve().parents[2]
-ENV = {**os.environ, "PYTHONPATH": str(ROOT), "OPENBLAS_NUM_THREADS": "1"}
-
-
-def cli(*args, env=None):
-    return subprocess.run([sys.executable, "-m", "cosim.cli", *map(str, args)], cwd=ROOT, env=env or ENV,
-                          capture_output=True, text=True, timeout=120)
-
 
 def rows(path: Path) -> list[list[str]]:
     with open(path, newline="", encoding="utf-8") as f:
@@ -32,23 +20,21 @@ def rows(path: Path) -> list[list[str]]:
 
 
 @pytest.fixture(scope="module")
-def packed(fmus):
-    p = cli("build")
-    assert p.returncode == 0, p.stderr
-    return ROOT / "build" / "ssp" / "gsmc-constant.ssp"
+def gsmc(packed):
+    return packed["gsmc-constant"]
 
 
 @pytest.fixture(scope="module")
-def default_rows(packed, tmp_path_factory):
+def default_rows(cli, gsmc, tmp_path_factory):
     out = tmp_path_factory.mktemp("default") / "out.csv"
-    p = cli("run", packed, "-o", out)
+    p = cli("run", gsmc, "-o", out)
     assert p.returncode == 0, p.stderr
     return rows(out)
 
 
-def test_a_non_ascii_component_name_runs(packed, default_rows, tmp_path):
+def test_a_non_ascii_component_name_runs(cli, gsmc, default_rows, tmp_path):
     folder = tmp_path / "system"
-    with zipfile.ZipFile(packed) as zf:
+    with zipfile.ZipFile(gsmc) as zf:
         zf.extractall(folder)
     ssd = folder / "SystemStructure.ssd"
     name = "Régler_€"
@@ -64,30 +50,30 @@ def test_a_non_ascii_component_name_runs(packed, default_rows, tmp_path):
     assert got[1:] == default_rows[1:]
 
 
-def test_a_non_ascii_tmpdir_runs(packed, default_rows, tmp_path):
+def test_a_non_ascii_tmpdir_runs(cli, gsmc, default_rows, tmp_path):
     tmpdir = tmp_path / "temp ä€"
     tmpdir.mkdir()
     out = tmp_path / "out.csv"
-    p = cli("run", packed, "-o", out, env={**ENV, "TMPDIR": str(tmpdir)})
+    p = cli("run", gsmc, "-o", out, env={"TMPDIR": str(tmpdir)})
     assert p.returncode == 0, p.stderr
     assert rows(out) == default_rows
 
 
-def test_an_output_path_with_spaces_and_non_ascii_letters(packed, default_rows, tmp_path):
+def test_an_output_path_with_spaces_and_non_ascii_letters(cli, gsmc, default_rows, tmp_path):
     folder = tmp_path / "Ergebnisse mit Umlaut ö"
     folder.mkdir()
-    p = cli("run", packed, "-o", folder / "läuft 1.csv")
+    p = cli("run", gsmc, "-o", folder / "läuft 1.csv")
     assert p.returncode == 0, p.stderr
     assert rows(folder / "läuft 1.csv") == default_rows
 
 
-def test_an_output_symlink_is_written_through_and_keeps_the_mode(packed, default_rows, tmp_path):
+def test_an_output_symlink_is_written_through_and_keeps_the_mode(cli, gsmc, default_rows, tmp_path):
     real = tmp_path / "real.csv"
     real.write_text("old")
     real.chmod(0o600)
     link = tmp_path / "link.csv"
     link.symlink_to(real)
-    p = cli("run", packed, "-o", link)
+    p = cli("run", gsmc, "-o", link)
     assert p.returncode == 0, p.stderr
     assert link.is_symlink() and rows(real) == default_rows
     assert stat.S_IMODE(real.stat().st_mode) == 0o600

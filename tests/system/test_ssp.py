@@ -116,13 +116,6 @@ def test_read_system_gives_the_scenario_and_the_wiring(fmus):
         assert sorted(system.components) == ["controller", "plant", "reference"]
 
 
-@pytest.fixture(scope="module")
-def packed(fmus):
-    """Every system packed as ``abs-cosim build`` does, into build/ssp/ (skipped when up to date)."""
-    out = ROOT / "build" / "ssp"
-    return {name: ssp.pack(name, out, fmu_dir=fmus["AbsRig"].parent)[0] for name in NAMES}
-
-
 @pytest.mark.parametrize("name", NAMES)
 def test_each_system_runs_from_its_packed_ssp_and_stops_the_car(packed, fmus, name):
     path = packed[name]
