@@ -4,8 +4,12 @@ Each FMU bundles its adapter script, the shared machinery ``fmus/abs_cosim_fmi.p
 modules of the core packages it imports (``plant/``, ``controllers/``: what the FMU runs, nothing
 else). The sources are staged into a temporary folder first, so that an FMU built from an installed
 wheel carries the same files as one built from a checkout (no ``__pycache__``). An FMU is up to date
-when the SHA-256 of everything it bundles (and the pythonfmu version) matches the stamp stored next
-to it (``<Name>.fmu.sha256``): its build fingerprint.
+when the SHA-256 of everything it bundles (and the pythonfmu version), its build fingerprint, and the
+SHA-256 of the FMU file itself match the stamp stored next to it (``<Name>.fmu.sha256``,
+:mod:`cosim.stamps`): a changed source or a damaged FMU is rebuilt. Each build works in a temporary
+folder of its own (its children's temporary files included) that goes on every exit path, and
+replaces the FMU by renaming a complete file onto it: builds running at once, or interrupted, leave
+only complete FMUs.
 
 The Linux binary of each FMU is our loader (``fmus/loader/abs_cosim_loader.c``), compiled here with
 the system C compiler (``cc``/``gcc``, on a Linux x86-64 build machine) or else with the ``ziglang``
@@ -24,13 +28,14 @@ import platform
 import shutil
 import subprocess
 import sys
-import tempfile
 import zipfile
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
-from . import registry
+from . import registry, stamps
+from .children import child_env, run_child
+from .files import replacing, temporary_folder
 from .paths import FMU_DIR, FMU_SOURCES, LOADER_SOURCE, package_folder
 
 DEFAULT_OUT = FMU_DIR
@@ -157,7 +162,7 @@ def compile_loader(out: Path, compiler: Compiler | None = None) -> Path:
         raise BuildError(f"the FMU loader's source is missing ({LOADER_SOURCE}): reinstall abs-cosim")
     cmd = [*compiler.command, "-shared", "-fPIC", "-O2", "-std=c11", "-Wall", "-fvisibility=hidden",
            f"-I{fmi_headers()}", "-o", str(out), str(LOADER_SOURCE), "-ldl", "-lpthread"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    proc = run_child(cmd, env=child_env(out.parent), timeout=600)   # the compiler's temporary files beside out
     if proc.returncode != 0 or not out.is_file():
         raise BuildError(f"compiling the FMU loader failed ({compiler.identity}):\n{' '.join(cmd)}\n"
                          f"{proc.stdout}{proc.stderr}")
@@ -218,50 +223,35 @@ def _stage(recipe: FmuRecipe, folder: Path) -> list[str]:
     return [str(folder / SHARED_SCRIPT)] + [str(folder / p) for p in recipe.packages]
 
 
-def _umask() -> int:
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
-
-
 def build_fmu(recipe: FmuRecipe, out_dir: Path, force: bool = False) -> tuple[Path, bool]:
     """Build one FMU into ``out_dir``; returns (path, built) with built False when it was up to date."""
     check_sources()
     out_dir.mkdir(parents=True, exist_ok=True)
     target = out_dir / f"{recipe.name}.fmu"
-    stamp = out_dir / f"{recipe.name}.fmu.sha256"
     compiler = find_compiler()
     digest = fingerprint(recipe, compiler)
-    if not force and target.exists() and stamp.exists() and stamp.read_text().strip() == digest:
+    if not force and stamps.up_to_date(target, digest):
         return target, False
-    with tempfile.TemporaryDirectory(prefix="abs-cosim-build-") as tmp:
+    # every temporary file of the build, the children's too (TMPDIR), is in this folder: removed on
+    # every exit path, an interrupt included (cosim.files)
+    with temporary_folder("build") as folder:
+        tmp = str(folder)
         staged = Path(tmp) / "src"
         project = _stage(recipe, staged)
         shutil.copyfile(recipe.script, staged / recipe.script.name)
         cmd = [sys.executable, "-m", "pythonfmu", "build", "-f", str(staged / recipe.script.name),
                "-d", tmp, *recipe.capability_flags, *project]
-        env = dict(os.environ, PYTHONPATH=str(staged), PYTHONDONTWRITEBYTECODE="1")
-        proc = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=tmp)
+        env = child_env(folder, PYTHONPATH=str(staged), PYTHONDONTWRITEBYTECODE="1")
+        proc = run_child(cmd, env=env, cwd=tmp)
         built = Path(tmp) / f"{recipe.name}.fmu"
         if proc.returncode != 0 or not built.exists():
             raise BuildError(f"building {recipe.name}.fmu failed:\n{proc.stdout}{proc.stderr}")
         loader = compile_loader(Path(tmp) / "loader.so", compiler)
         # replace atomically: a failed build never leaves a half-written FMU behind, and two builds
         # running at once in one folder each write their own temporary file
-        fd, partial = tempfile.mkstemp(prefix=f".{recipe.name}.", suffix=".fmu.partial", dir=out_dir)
-        os.close(fd)
-        try:
-            os.chmod(partial, 0o666 & ~_umask())   # mkstemp makes it 0600; an FMU is as readable as any file
-            _install_loader(built, recipe.name, loader, Path(partial))
-            os.replace(partial, target)
-        finally:
-            if os.path.exists(partial):
-                os.unlink(partial)
-        fd, partial = tempfile.mkstemp(prefix=f".{recipe.name}.", suffix=".sha256.partial", dir=out_dir)
-        os.chmod(partial, 0o666 & ~_umask())
-        with os.fdopen(fd, "w") as f:
-            f.write(digest + "\n")
-        os.replace(partial, stamp)
+        with replacing(target, suffix=".partial") as partial:
+            _install_loader(built, recipe.name, loader, partial)
+        stamps.write(target, digest)
     return target, True
 
 

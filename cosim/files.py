@@ -8,14 +8,26 @@ writing *to* the path the user named rather than replacing whatever the name is:
   a new file gets ``0666 & ~umask`` like any file a program creates;
 * a path that exists but is not a regular file (``/dev/null``, ``/dev/full``, a FIFO, a socket) is
   written directly, never renamed over: a device node is never replaced.
+
+Every temporary output of the project goes through two context managers, so that no exit path (an
+error, Ctrl-C, SIGTERM turned into :class:`cosim.interrupts.Interrupted`) leaves one behind:
+
+* :func:`replacing` - a uniquely named temporary file beside a target, renamed onto it when the block
+  ends normally and removed on every other exit (two processes writing one target each write their
+  own file; the target is always a complete one);
+* :func:`temporary_folder` - a new folder (in TMPDIR, or where asked), removed with everything in it
+  when the block ends, however it ends. Child processes get it as their TMPDIR
+  (:func:`cosim.children.child_env`), so that what they leave when they are stopped goes with it.
 """
 from __future__ import annotations
 
 import os
+import shutil
 import stat
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterator
 
 
 def target(path: str | os.PathLike) -> Path:
@@ -32,6 +44,42 @@ def is_special(path: str | os.PathLike) -> bool:
     return not (stat.S_ISREG(mode) or stat.S_ISDIR(mode))
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+@contextmanager
+def replacing(target: str | os.PathLike, mode: int | None = None, suffix: str | None = None) -> Iterator[Path]:
+    """A new, uniquely named temporary file beside ``target`` to write; renamed onto ``target`` when
+    the block ends normally, removed on every other exit. It ends in ``suffix``, by default the
+    target's (writers such as matplotlib infer the format from it; a build passes ``.partial`` so that
+    a glob for ``*.fmu`` never sees it). Its permission bits become ``mode``, else ``0666 & ~umask``
+    (``mkstemp`` makes it 0600)."""
+    out = Path(target)
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=out.suffix if suffix is None else suffix,
+                               dir=out.parent)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.chmod(tmp, 0o666 & ~_umask() if mode is None else mode)
+        os.replace(tmp, out)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+
+
+@contextmanager
+def temporary_folder(label: str, parent: str | os.PathLike | None = None) -> Iterator[Path]:
+    """A new folder ``abs-cosim-<label>-...`` (in TMPDIR unless ``parent``), removed with its contents
+    when the block ends, however it ends."""
+    folder = tempfile.mkdtemp(prefix=f"abs-cosim-{ascii_name(label)}-", dir=parent)
+    try:
+        yield Path(folder)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
 def atomic_write(path: str | os.PathLike, write: Callable[[str], object]) -> Path:
     """``write(tmp_path)`` then rename onto the target of ``path`` (see the module's rules); returns
     the file written. On any error (or KeyboardInterrupt) the temporary file is removed and the
@@ -44,25 +92,13 @@ def atomic_write(path: str | os.PathLike, write: Callable[[str], object]) -> Pat
         existing = os.stat(out)
     except FileNotFoundError:
         existing = None
-    # the temporary file keeps the suffix: writers such as matplotlib infer the format from it
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}.", suffix=out.suffix, dir=out.parent)
-    os.close(fd)
-    try:
-        write(tmp)
+    with replacing(out, None if existing is None else stat.S_IMODE(existing.st_mode)) as tmp:
+        write(str(tmp))
         if existing is not None:
-            os.chmod(tmp, stat.S_IMODE(existing.st_mode))
             try:
                 os.chown(tmp, existing.st_uid, existing.st_gid)
             except OSError:
                 pass              # only the owner's group or root may change it: keep ours
-        else:
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(tmp, 0o666 & ~umask)        # mkstemp makes it private; a new file follows the umask
-        os.replace(tmp, out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return out
 
 

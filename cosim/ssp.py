@@ -45,7 +45,8 @@ from pathlib import Path
 from typing import Any
 from xml.etree import ElementTree as ET
 
-from . import registry, scenario
+from . import registry, scenario, stamps
+from .files import replacing
 from .master import Connection
 from .paths import FMU_DIR, SSP_SOURCES
 
@@ -447,7 +448,8 @@ def _read_system(path: Path, folder: Path, fmu_dir: Path | None, tmp: str | None
 # -- packing ------------------------------------------------------------------------------------
 def pack(name: str, out_dir: Path, fmu_dir: Path = FMU_DIR, source: Path = SSP_SOURCES) -> tuple[Path, bool]:
     """Pack ``source/name`` and its FMUs into ``out_dir/name.ssp``; (path, built) with built False if
-    it was up to date (same SHA-256 of every packed file)."""
+    it was up to date: the same SHA-256 of every packed file, and the ``.ssp`` unchanged since it was
+    packed (:mod:`cosim.stamps`: a damaged archive is packed again)."""
     folder = Path(source) / name
     ssd = folder / "SystemStructure.ssd"
     if not ssd.exists():
@@ -466,13 +468,12 @@ def pack(name: str, out_dir: Path, fmu_dir: Path = FMU_DIR, source: Path = SSP_S
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     target = out_dir / f"{name}.ssp"
-    stamp = out_dir / f"{name}.ssp.sha256"
-    if target.exists() and stamp.exists() and stamp.read_text().strip() == digest.hexdigest():
+    if stamps.up_to_date(target, digest.hexdigest()):
         return target, False
-    partial = target.with_suffix(".ssp.partial")
-    with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
-        for arc, p in sorted(files.items()):
-            zf.write(p, arc)
-    os.replace(partial, target)
-    stamp.write_text(digest.hexdigest() + "\n")
+    # a temporary file of its own (two builds at once never write one file), removed on every exit
+    with replacing(target, suffix=".partial") as partial:
+        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
+            for arc, p in sorted(files.items()):
+                zf.write(p, arc)
+    stamps.write(target, digest.hexdigest())
     return target, True
