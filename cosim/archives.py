@@ -57,10 +57,12 @@ SSP_LIMITS = Limits(members=1000, total_bytes=200 * 2**20, member_bytes=200 * 2*
 def member_problem(name: str) -> str | None:
     """Why the member name ``name`` cannot be unpacked inside a folder (None: it can): absolute, a
     drive, or a ``..`` that climbs out."""
-    if name.startswith(("/", "\\")) or (len(name) > 1 and name[1] == ":"):
+    if name.startswith("/") or (len(name) > 1 and name[1] == ":"):
         return "is an absolute path"
+    if "\\" in name:
+        return "contains a backslash (zip members use forward slashes)"
     depth = 0
-    for part in PurePosixPath(name.replace("\\", "/")).parts:
+    for part in PurePosixPath(name).parts:
         depth += -1 if part == ".." else (0 if part == "." else 1)
         if depth < 0:
             return "climbs out of the archive (../)"
@@ -68,10 +70,10 @@ def member_problem(name: str) -> str | None:
 
 
 def _kind_problem(info: zipfile.ZipInfo) -> str | None:
-    mode = info.external_attr >> 16
-    if mode and stat.S_ISLNK(mode):
+    mode = info.external_attr >> 16        # Unix mode bits, when the archiver wrote a file type at all
+    if stat.S_IFMT(mode) == stat.S_IFLNK:
         return "is a symbolic link"
-    if mode and not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
+    if stat.S_IFMT(mode) and not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
         return "is not a regular file"
     return None
 
@@ -91,12 +93,12 @@ def check(path: str | os.PathLike, limits: Limits) -> list[zipfile.ZipInfo]:
         why = member_problem(info.filename) or _kind_problem(info)
         if why:
             raise ArchiveError(f"{path}: member {info.filename!r} {why}: refused")
-        if info.file_size > limits.member_bytes:
-            raise ArchiveError(f"{path}: member {info.filename!r} unpacks to {info.file_size} bytes; at most "
-                               f"{limits.member_bytes // 2**20} MiB per member are allowed")
         if info.file_size > limits.ratio * max(info.compress_size, 1024):
             raise ArchiveError(f"{path}: member {info.filename!r} unpacks to {info.file_size} bytes from "
                                f"{info.compress_size} (more than {limits.ratio}:1): refused as a zip bomb")
+        if info.file_size > limits.member_bytes:
+            raise ArchiveError(f"{path}: member {info.filename!r} unpacks to {info.file_size} bytes; at most "
+                               f"{limits.member_bytes // 2**20} MiB per member are allowed")
         total += info.file_size
         if total > limits.total_bytes:
             raise ArchiveError(f"{path}: unpacks to more than {limits.total_bytes // 2**20} MiB in all "
@@ -149,11 +151,29 @@ def read_member(path: str | os.PathLike, name: str, limits: Limits) -> bytes:
         raise ArchiveError(f"{path}: member {name!r} cannot be read ({error})") from None
 
 
+def check_fmu(path: str | os.PathLike) -> None:
+    """An FMU within :data:`FMU_LIMITS` whose ``modelDescription.xml`` parses as an
+    ``fmiModelDescription``; else :class:`ArchiveError` saying which in words (fmpy reports an empty
+    model description as "'NoneType' object has no attribute 'startswith'")."""
+    from xml.etree import ElementTree as ET
+
+    data = read_member(path, "modelDescription.xml", FMU_LIMITS)
+    if not data.strip():
+        raise ArchiveError(f"{path}: modelDescription.xml is empty")
+    try:
+        root = ET.fromstring(data)
+    except ET.ParseError as error:
+        raise ArchiveError(f"{path}: modelDescription.xml is not well-formed XML ({error})") from None
+    if root.tag != "fmiModelDescription":
+        raise ArchiveError(f"{path}: modelDescription.xml has the root element <{root.tag}>, "
+                           "not <fmiModelDescription>")
+
+
 def is_inside(path: str | os.PathLike, root: str | os.PathLike) -> bool:
     """True when ``path`` (symbolic links resolved) lies inside the folder ``root``."""
     real, base = os.path.realpath(path), os.path.realpath(root)
     return real == base or os.path.commonpath([base, real]) == base
 
 
-__all__ = ["ArchiveError", "FMU_LIMITS", "Limits", "SSP_LIMITS", "check", "extract", "is_inside",
+__all__ = ["ArchiveError", "FMU_LIMITS", "Limits", "SSP_LIMITS", "check", "check_fmu", "extract", "is_inside",
            "member_problem", "read_member"]

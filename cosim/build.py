@@ -268,3 +268,12 @@ def build_all(out_dir: Path = DEFAULT_OUT, names: list[str] | None = None, force
             progress(f"{'built' if built else 'up to date'}: {path}")
         paths.append(path)
     return paths
+
+
+def out_of_date(out_dir: Path = DEFAULT_OUT, names: list[str] | None = None) -> list[str]:
+    """The FMUs among ``names`` (default: all) that :func:`build_all` would build into ``out_dir`` now
+    (missing, changed sources, or a damaged FMU): so a command can say what it is about to spend time on."""
+    check_sources()
+    compiler = find_compiler()
+    return [name for name in names or list(RECIPES)
+            if not stamps.up_to_date(Path(out_dir) / f"{name}.fmu", fingerprint(RECIPES[name], compiler))]

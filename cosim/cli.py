@@ -2,17 +2,29 @@
 
 Exit codes: 0 success; 1 a simulation that failed (results up to the failure go to
 ``<output>.failed<suffix>``, the output itself is untouched);
-2 a usage or input error (one line on stderr, no traceback unless ``--debug``); ``validate`` exits
+2 a usage or input error (one line on stderr; ``--debug`` adds the traceback, the code stays 2);
+``validate`` exits
 with the number of problems it found; 130 after Ctrl-C and 143 after SIGTERM (a run stops between
 two steps, its rows so far go to ``<output>.interrupted<suffix>``, the output itself is untouched).
 """
 from __future__ import annotations
 
+import sys
+
+if __name__ == "__main__" or sys.argv[0].endswith("abs-cosim"):   # first: a signal from here on is handled
+    from cosim.interrupts import record_early
+
+    record_early()
+
 import argparse
 import math
 import os
-import sys
 from pathlib import Path
+
+from cosim import selection
+from cosim.arguments import (Progress, UsageError, close_matches, distinct, in_range, one_line, param_items,
+                             parse_params, positive, select_signals, signal_patterns, writable,
+                             writable_folder, write_atomically)
 
 EXAMPLES = {
     "build": """examples:
@@ -25,7 +37,19 @@ EXAMPLES = {
   abs-cosim run --controller smc --v0 50 -o smc.csv
   abs-cosim run gsmc-constant --param plant.noise_power=0 --param controller.H=5
   abs-cosim run build/ssp/gpid-constant.ssp --algorithm gauss-seidel
+  abs-cosim run -o run.mat --signals 'plant.*,controller.brake_torque' --output-interval 0.01   # MATLAB
+  abs-cosim run --fmus dist/abs -o run.parquet                # FMUs of 'abs-cosim build -o dist/abs'
+  abs-cosim run my_system.ssp --fmus my_fmus/ --stop-time 5 --plot my.png   # your own system and FMUs
 systems: pid|gpid|smc|gsmc - constant|velocity (e.g. gsmc-constant), or a .ssp/.ssd path""",
+    "info": """examples:
+  abs-cosim info                                  # the default system, gsmc-constant
+  abs-cosim info build/ssp/pid-velocity.ssp       # a packed system: where every parameter is set
+  abs-cosim info gsmc-constant --param plant.v0=15 --json""",
+    "check": """examples:
+  abs-cosim check tests/data/crosscheck                          # the built FMUs against the project's references
+  abs-cosim check refs/ --fmus dist/fmus --junit report.xml      # in CI: JUnit XML, pictures of what differs
+  abs-cosim check refs/ --update                                 # write new references on purpose, then review
+tolerances: RelTol of each case's _ref.opt, per signal in its crosscheck.json ("tolerances"); docs/CROSSCHECK.md""",
     "export": """examples:
   abs-cosim export gsmc-constant -o closed_loop.fmu     # the whole closed loop as one co-simulation FMU
   abs-cosim export build/ssp/pid-velocity.ssp -o pid.fmu
@@ -41,7 +65,7 @@ with --engine libcosim the tolerance is 0: both engines run the same FMU code on
     "report": """examples:
   abs-cosim report -o docs/report                 # everything: 20 noise seeds, the robustness readings, the full H x n grid (~5 min idle)
   abs-cosim report -o /tmp/report --quick --seeds 3
-writes the figures and tables into the folder and the Markdown report next to it (../REPORT.md)""",
+writes the figures, the tables and REPORT.md into the folder (for the default docs/report: docs/REPORT.md)""",
     "sweep": """examples:
   abs-cosim sweep examples/road_speed.toml -o results/road_speed      # every controller over road x speed
   abs-cosim sweep examples/monte_carlo.toml -o results/mc --workers 2
@@ -55,58 +79,12 @@ the cluster is $DASK_SCHEDULER_ADDRESS when set, else a local one (one process p
 }
 
 
-class UsageError(Exception):
-    """A user error: printed as one line, exit code 2."""
+#: The report's own folder in the repository (its REPORT.md is docs/REPORT.md).
+REPORT_FOLDER = "docs/report"
 
 
 # -- helpers ------------------------------------------------------------------------------------
-def _writable(path: str | None, what: str) -> Path | None:
-    """Check before any work that ``path`` can be written (so that nothing is lost at the end)."""
-    if path is None:
-        return None
-    from cosim.files import is_special, target
-
-    out = Path(path)
-    real = target(out)               # a symbolic link is written through: check where it leads
-    folder = real.parent
-    if real.is_dir():
-        raise UsageError(f"cannot write {what} {out}: it is a folder")
-    if is_special(real):             # a device or FIFO is written in place, never replaced
-        if not os.access(real, os.W_OK):
-            raise UsageError(f"cannot write {what} {out}: permission denied")
-        return out
-    if not folder.is_dir():
-        raise UsageError(f"cannot write {what} {out}: folder {out.parent} does not exist")
-    if not os.access(folder, os.W_OK) or (real.exists() and not os.access(real, os.W_OK)):
-        raise UsageError(f"cannot write {what} {out}: permission denied")
-    return out
-
-
-def _writable_folder(path: str | Path, what: str) -> Path:
-    """Check before any work that the folder ``path`` exists and is writable or can be created."""
-    folder = Path(path)
-    if folder.exists() and not folder.is_dir():
-        raise UsageError(f"cannot write {what} into {folder}: it is not a folder")
-    existing = folder
-    while not existing.exists():
-        existing = existing.parent
-    if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
-        raise UsageError(f"cannot write {what} into {folder}: {existing} is not writable")
-    return folder
-
-
-def _distinct(*outputs: tuple[str, Path | None]) -> None:
-    """Two outputs of one command must not be the same file (the second would overwrite the first)."""
-    from cosim.files import target
-
-    seen: dict[Path, str] = {}
-    for option, out in outputs:
-        if out is None:
-            continue
-        real = target(out)
-        if real in seen:
-            raise UsageError(f"{seen[real]} and {option} name the same file {out}: give each its own path")
-        seen[real] = option
+_one_line = one_line                 # the name the sweep's tests know
 
 
 #: The formats ``--plot``/``plot-friction -o`` can write (matplotlib's, by the file's suffix).
@@ -114,109 +92,21 @@ PLOT_FORMATS = ("png", "pdf", "svg", "jpg", "jpeg", "eps", "ps", "tif", "tiff", 
 
 
 def _plot_path(path: str | None, what: str) -> Path | None:
-    out = _writable(path, what)
+    out = writable(path, what)
     if out is not None and out.suffix.lower().lstrip(".") not in PLOT_FORMATS:
         raise UsageError(f"cannot write {what} {out}: its suffix {out.suffix or '(none)'} names no picture "
                          f"format; use one of {', '.join('.' + f for f in PLOT_FORMATS)}")
     return out
 
 
-def _one_line(text: str) -> str:
-    """``text`` on one line: an FMU's log message may span several (pythonfmu puts the exception that
-    names the bad parameter on the second line), so the lines are joined, not cut."""
-    return "; ".join(line.strip() for line in str(text).splitlines() if line.strip())
-
-
-def _atomic_write(out: Path, write) -> None:
-    """``write(tmp_path)`` then rename onto ``out``'s target (:func:`cosim.files.atomic_write`: a
-    failure never leaves a half-written file; symlinks followed, permissions kept, devices written)."""
-    from cosim.files import atomic_write
-
-    try:
-        atomic_write(out, write)
-    except OSError as error:            # e.g. a full disk, or -o /dev/full
-        raise UsageError(f"cannot write {out}: {error.strerror or error}") from None
-
-
-def _parse_params(items: list[str], components: list[str]) -> dict[str, dict[str, str]]:
-    out: dict[str, dict[str, str]] = {}
-    for item in items:
-        if "=" not in item or "." not in item.split("=", 1)[0]:
-            raise UsageError(f"--param {item!r}: expected component.variable=value, e.g. plant.v0=15")
-        name, value = item.split("=", 1)
-        comp, var = name.split(".", 1)
-        if comp not in components:
-            raise UsageError(f"--param {item!r}: no component {comp!r}; components: {', '.join(components)}")
-        out.setdefault(comp, {})[var] = value.strip()
-    return out
-
-
-class _Progress:
-    """A one-line progress bar on stderr (only when stderr is a terminal)."""
-
-    def __init__(self, label: str):
-        self.label = label
-        self.tty = sys.stderr.isatty()
-
-    def __call__(self, fraction: float) -> None:
-        if self.tty:
-            n = int(30 * min(fraction, 1.0))
-            sys.stderr.write(f"\r{self.label} [{'#' * n}{'.' * (30 - n)}] {100 * fraction:3.0f}% (upper bound)")
-            sys.stderr.flush()
-
-    def done(self) -> None:
-        if self.tty:
-            sys.stderr.write("\r" + " " * (len(self.label) + 60) + "\r")
-
-
-def _is_path(system: str) -> bool:
-    return system.endswith((".ssp", ".ssd")) or os.sep in system or Path(system).is_dir()
-
-
-def _system_name(system: str | None, controller: str | None, reference: str | None) -> str:
-    """The named system that ``system`` (default gsmc-constant), ``--controller`` and ``--reference`` pick."""
-    from cosim import registry
-
-    name = system or registry.DEFAULT_SYSTEM
-    try:
-        c0, r0 = registry.system(name)
-    except ValueError as error:
-        raise UsageError(str(error)) from None
-    c, r = controller or c0, reference or r0
-    if c not in registry.CONTROLLERS:
-        raise UsageError(f"unknown controller {c!r}; choose one of {', '.join(registry.CONTROLLERS)}")
-    if r not in registry.REFERENCES:
-        raise UsageError(f"unknown reference {r!r}; choose one of {', '.join(registry.REFERENCES)}")
-    return f"{c}-{r}"
-
-
-def _prepare(system: str | None, controller: str | None, reference: str | None, quiet: bool = True):
-    """The SystemDescription to run: a named system (its template with the FMUs, built into
-    build/fmus/ of the current directory if needed) or the path of an .ssp, .ssd or SSP folder."""
-    from cosim.build import build_all
-    from cosim.paths import FMU_DIR, SSP_SOURCES
-    from cosim.ssp import SspError, read_system
-
-    if system and _is_path(system):
-        if controller or reference:
-            raise UsageError("--controller and --reference select a named system; they cannot change "
-                             f"the system file {system}")
-        try:
-            return read_system(system)
-        except SspError as error:
-            raise UsageError(str(error)) from None
-    name = _system_name(system, controller, reference)
-    build_all(FMU_DIR, progress=None if quiet else print)
-    return read_system(SSP_SOURCES / name, fmu_dir=FMU_DIR)
-
-
 # -- commands -----------------------------------------------------------------------------------
 def cmd_build(args) -> int:
     from cosim import registry
     from cosim.build import build_all
+    from cosim.paths import BUILD
     from cosim.ssp import pack
 
-    out = Path(args.output)
+    out = Path(args.output or BUILD)
     if out.exists() and not out.is_dir():
         raise UsageError(f"-o {out}: not a folder")
     build_all(out / "fmus", args.names or None, force=args.force, progress=print)
@@ -224,98 +114,133 @@ def cmd_build(args) -> int:
         for name in registry.SYSTEMS:
             path, built = pack(name, out / "ssp", fmu_dir=out / "fmus")
             print(f"{'packed' if built else 'up to date'}: {path}")
+    if out != BUILD:
+        print(f"to use these FMUs: abs-cosim run --fmus {out} (or set ABS_COSIM_BUILD={out} for every command)")
     return 0
 
 
+def _run_options(args) -> dict:
+    """Every option of ``run`` that needs no system, checked before any work."""
+    from cosim.results import format_problem
+
+    out = writable(args.output, "results")
+    if out is not None and format_problem(out):
+        raise UsageError(f"cannot write results {out}: {format_problem(out)}")
+    plot = _plot_path(args.plot, "plot")
+    distinct(("-o", out), ("--plot", plot))
+    positive("--step", args.step, "s", "the communication step")
+    positive("--stop-time", args.stop_time, "s", "the stop time")
+    positive("--output-interval", args.output_interval, "s", "the output interval")
+    in_range("--v0", args.v0, 0, 360, "km/h", "the initial speed")
+    param_items(args.param)
+    return {"out": out, "plot": plot, "signals": signal_patterns(args.signals) if args.signals else None}
+
+
 def cmd_run(args) -> int:
-    from cosim import metrics
-    from cosim.master import ConfigurationError
+    from cosim import results
+    from cosim import info as system_info
     from cosim.interrupts import Interrupted
+    from cosim.master import ConfigurationError
+    from cosim.results import rows_per_output
     from cosim.run import simulate
 
-    csv_out = _writable(args.output, "results")
-    png_out = _plot_path(args.plot, "plot")
-    _distinct(("-o", csv_out), ("--plot", png_out))
-    if args.step is not None and not (math.isfinite(args.step) and args.step > 0):
-        raise UsageError(f"--step {args.step!r} is not allowed: the communication step must be > 0 s")
-    if args.v0 is not None and not (math.isfinite(args.v0) and 0 <= args.v0 <= 360):
-        raise UsageError(f"--v0 {args.v0!r} is not allowed: the initial speed must be in [0, 360] km/h")
-    with _prepare(args.system, args.controller, args.reference) as system:
-        params = _parse_params(args.param, list(system.components))
+    opts = _run_options(args)
+    with selection.prepare(args, selection.selected(args)) as system:
+        params = parse_params(args.param, list(system.components))
         if args.v0 is not None:
             params.setdefault("plant", {})["v0"] = args.v0 / 3.6
         if args.seed is not None:
             params.setdefault("plant", {})["seed"] = args.seed
-        progress = _Progress(system.name)
+        descriptions = system_info.model_descriptions(system)
+        units, recorded = system_info.units(descriptions), system_info.outputs(descriptions)
+        signals = select_signals(opts["signals"], recorded) if opts["signals"] else None
+        try:
+            k = rows_per_output(args.output_interval, args.step or system.step) if args.output_interval else 1
+        except ValueError as error:
+            raise UsageError(str(error)) from None
+        keep = {"signals": signals, "every": k, "units": units}
+        progress = Progress(system.name)
         try:
             result = simulate(system, args.algorithm, params, stop_time=args.stop_time, step=args.step,
                               progress=progress)
         except (ConfigurationError, KeyError, ValueError) as error:
-            raise UsageError(str(error).strip("'\"")) from None
+            raise UsageError(_stop_time_words(str(error).strip("'\""), args)) from None
         except Interrupted as stop:
             progress.done()
-            return _interrupted_run(stop, csv_out)
+            return _interrupted_run(stop, opts["out"], keep)
         finally:
             progress.done()
+    out, plot = opts["out"], opts["plot"]
     if result.error:   # the rows up to the failure go beside the outputs, never over them
-        csv_out, png_out = (beside(csv_out, "failed") if csv_out else None), (beside(png_out, "failed") if png_out else None)
-    if len(result.data) and csv_out:
-        _atomic_write(csv_out, result.write_csv)
-        print(f"wrote {csv_out} ({len(result.data)} rows, {len(result.data.dtype.names)} columns)")
-    if len(result.data) > 1 and png_out:
-        from cosim.figures import plot_run
-
-        _atomic_write(png_out, lambda tmp: plot_run(result.data, tmp, title=f"{system.name} ({args.algorithm})"))
-        print(f"wrote {png_out}")
+        out, plot = (results.beside(out, "failed") if out else None), (results.beside(plot, "failed") if plot else None)
+    if len(result.data) and out:
+        results.write_results(result.data, out, keep)
+    if len(result.data) > 1 and plot:
+        results.plot_results(result.data, plot, system, args.algorithm, recorded, units)
     if result.error:
-        print(f"abs-cosim: simulation failed: {_one_line(result.error)}", file=sys.stderr)
-        if len(result.data) == 0:   # failed before t_0: a parameter or value the FMUs refused
-            return 2
-        return 1
-    steps = result.steps
-    print(f"{system.name}: {args.algorithm}, step {system.step * 1e3:g} ms, {steps} steps, "
-          f"stopped by {result.stopped_by}; {result.wall_time:.2f} s wall "
-          f"({steps * system.step / max(result.wall_time, 1e-9):.1f}x real time)")
-    try:
-        print(metrics.table({system.name: metrics.compute(result.data)}))
-    except (KeyError, ValueError):
-        pass  # a system without the plant/controller signals the metrics need
+        print(f"abs-cosim: simulation failed: {one_line(result.error)}", file=sys.stderr)
+        return 2 if len(result.data) == 0 else 1     # none: a parameter or value the FMUs refused
+    results.summary(system, result, args.algorithm, units, signals)
     return 0
 
 
-def beside(out: Path, tag: str) -> Path:
-    """Where the rows of a run that failed (``tag`` "failed") or was interrupted ("interrupted") go:
-    beside ``out``, never over it (``results.csv`` -> ``results.failed.csv``)."""
-    return out.with_name(f"{out.stem}.{tag}{out.suffix}")
+def _stop_time_words(message: str, args) -> str:
+    """The master's word for a bad stop time, said in the option's name when the option gave it."""
+    if args.stop_time is not None and message.startswith(f"stop time {args.stop_time!r}"):
+        return "--stop-time: " + message
+    return message
 
 
-def _interrupted_run(stop, csv_out: Path | None) -> int:
+def _interrupted_run(stop, out: Path | None, keep: dict) -> int:
     """A run stopped by SIGINT/SIGTERM between two steps: the FMUs are already freed; the rows so far
     go :func:`beside` it (``.interrupted``), the output itself is left as it was."""
     import signal
 
+    from cosim import results
+
     result = stop.result
     where = ""
-    if result is not None and len(result.data) and csv_out:
-        partial = beside(csv_out, "interrupted")
+    if result is not None and len(result.data) and out:
+        partial = results.beside(out, "interrupted")
         try:
-            _atomic_write(partial, result.write_csv)
-            where = f"; the {len(result.data)} rows so far are in {partial} ({csv_out} is unchanged)"
-        except OSError as error:
+            results.write_results(result.data, partial, keep)
+            where = f"; the {len(result.data)} rows so far are in {partial} ({out} is unchanged)"
+        except (OSError, UsageError) as error:
             where = f"; the rows so far could not be written: {error}"
     at = f" at t = {result.data['time'][-1]:.6g} s" if result is not None and len(result.data) else ""
     print(f"abs-cosim: interrupted by {signal.Signals(stop.signum).name}{at}{where}", file=sys.stderr)
     return stop.exit_code
 
 
+def cmd_info(args) -> int:
+    from cosim import info
+
+    name = selection.selected(args)
+    param_items(args.param)
+    with selection.prepare(args, name) as system:
+        overrides = parse_params(args.param, list(system.components))
+        try:
+            described = info.describe(system, overrides)
+        except ValueError as error:
+            raise UsageError(str(error)) from None
+    print(info.format_json(described) if args.json else info.format_text(described))
+    return 0
+
+
+def cmd_check(args) -> int:
+    from cosim.checks.crosscheck_command import run_check
+
+    return run_check(args, selection.prepare_fmus)
+
+
 def cmd_export(args) -> int:
     from cosim.export import export_system
 
-    out = _writable(args.output, "FMU")
+    out = writable(args.output, "FMU")
     if not (math.isfinite(args.stop_time) and args.stop_time > 0):
         raise UsageError(f"--stop-time {args.stop_time!r} is not allowed: the stop time of the FMU's default "
                          "experiment must be > 0 s")
-    with _prepare(args.system, None, None) as system:
+    with selection.prepare(args, selection.selected(args)) as system:
         path = export_system(system, out, stop_time=args.stop_time)
     print(f"wrote {path}")
     return 0
@@ -325,11 +250,14 @@ def cmd_report(args) -> int:
     from cosim.report import main_report
 
     # every output place is checked before minutes of simulation
-    folder = _writable_folder(args.output, "the report's figures and tables")
+    folder = writable_folder(args.output, "the report's figures and tables")
+    # REPORT.md goes inside the folder, except for the project's own docs/report -> docs/REPORT.md
+    if not args.markdown and folder.resolve() != Path(REPORT_FOLDER).resolve():
+        args.markdown = str(folder / "REPORT.md")
     markdown = Path(args.markdown) if args.markdown else folder.parent / "REPORT.md"
     if markdown.is_dir():
         raise UsageError(f"cannot write the Markdown report {markdown}: it is a folder")
-    _writable_folder(markdown.parent, "the Markdown report")
+    writable_folder(markdown.parent, "the Markdown report")
     if markdown.exists() and not os.access(markdown, os.W_OK):
         raise UsageError(f"cannot write the Markdown report {markdown}: permission denied")
     path = main_report(args.output, seeds=args.seeds, quick=args.quick, jobs=args.jobs, markdown=args.markdown)
@@ -337,44 +265,10 @@ def cmd_report(args) -> int:
     return 0
 
 
-def _validate_engine(args) -> int:
-    """Run each system in libcosim and in our Jacobi master (cosim.checks.engines); print the comparison."""
-    from importlib.util import find_spec
-
-    from cosim.checks.engines import compare_engines, format_comparison
-    from cosim.checks.validate import engine_problems
-
-    if find_spec("libcosimpy") is None:
-        raise UsageError("--engine libcosim needs libcosimpy (pip install 'abs-cosim[test]')")
-    if not args.paths:
-        raise UsageError("--engine libcosim needs a system: a name such as gsmc-constant or an .ssp path")
-    problems = 0
-    for item in args.paths:
-        with _prepare(item, None, None) as system:
-            report = compare_engines(system.folder or item, stop_time=args.stop_time)
-        print(format_comparison(report))
-        problems += engine_problems(report)
-    print(f"{problems} problem(s) in {len(args.paths)} system(s)")
-    return min(problems, 255)
-
-
 def cmd_validate(args) -> int:
-    from cosim.checks.validate import default_paths, validate_path
+    from cosim.checks.validate import run_validate
 
-    if args.engine == "libcosim":
-        return _validate_engine(args)
-    paths = [Path(p) for p in args.paths] or default_paths()
-    if not paths:
-        raise UsageError("nothing to validate: run 'abs-cosim build' first or name the files")
-    problems = []
-    for path in paths:
-        found = validate_path(path)
-        problems += found
-        print(f"{'ok' if not found else f'{len(found)} problem(s)'}: {path}")
-    for p in problems:
-        print(f"  {p}")
-    print(f"{len(problems)} problem(s) in {len(paths)} file(s)")
-    return min(len(problems), 255)
+    return run_validate(args)
 
 
 def cmd_plot_friction(args) -> int:
@@ -385,7 +279,7 @@ def cmd_plot_friction(args) -> int:
         raise UsageError(f"--road {args.road!r} is not known; choose one of {', '.join(ROAD_CONDITIONS)}")
     out = _plot_path(args.output, "plot")
     rows = []
-    _atomic_write(out, lambda tmp: rows.extend(plot_friction(tmp, road=args.road)))
+    write_atomically(out, lambda tmp: rows.extend(plot_friction(tmp, road=args.road)))
     print(format_peak_table(rows))
     print(f"wrote {out}")
     return 0
@@ -431,13 +325,44 @@ def cmd_sweep(args) -> int:
 
 
 def _version() -> str:
-    from plant.version import __version__
+    """plant/version.py's version, read without importing ``plant`` (which imports numpy: ~0.5 s that
+    every command, ``--help`` included, would wait for)."""
+    import ast
+    from importlib.util import find_spec
 
-    return __version__
+    spec = find_spec("plant")
+    source = Path(spec.origin).with_name("version.py") if spec and spec.origin else None
+    if source is None or not source.is_file():
+        return "unknown"
+    for node in ast.parse(source.read_text()).body:
+        if isinstance(node, ast.Assign) and getattr(node.targets[0], "id", None) == "__version__":
+            return str(ast.literal_eval(node.value))
+    return "unknown"
+
+
+class _Parser(argparse.ArgumentParser):
+    """The top-level parser: an option a sub-command does not know is refused by that sub-command
+    (its usage, not the top level's), and a mistyped option or command gets the close matches."""
+
+    commands: dict[str, argparse.ArgumentParser] = {}
+
+    def parse_args(self, args=None, namespace=None):  # type: ignore[override]
+        parsed, extras = self.parse_known_args(args, namespace)
+        if extras:
+            sub = self.commands.get(getattr(parsed, "command", None) or "", self)
+            hints = [close_matches(x.split("=", 1)[0], sub._option_string_actions) for x in extras if x.startswith("-")]
+            sub.error(f"unrecognized arguments: {' '.join(extras)}{next((h for h in hints if h), '')}")
+        return parsed
+
+    def error(self, message: str):  # type: ignore[override]
+        if "invalid choice: " in message and self.commands:
+            word = message.split("invalid choice: ", 1)[1].split("'")[1]
+            message += close_matches(word, self.commands)
+        super().error(message)
 
 
 def parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+    ap = _Parser(
         prog="abs-cosim",
         description="FMI co-simulation of ABS wheel-slip control on the Inteco two-wheel rig "
                     "(Oniz, Kayacan, Kaynak 2009).")
@@ -445,9 +370,12 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = ap.add_subparsers(dest="command", metavar="COMMAND")
 
+    ap.commands = {}
+
     def add(name, func, help_text):
         p = sub.add_parser(name, help=help_text, description=help_text, epilog=EXAMPLES.get(name),
                            formatter_class=argparse.RawDescriptionHelpFormatter)
+        ap.commands[name] = p
         # SUPPRESS: without it the sub-command's default (False) overwrites "abs-cosim --debug run ..."
         p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help="show tracebacks on errors")
         p.set_defaults(func=func)
@@ -455,8 +383,9 @@ def parser() -> argparse.ArgumentParser:
 
     p = add("build", cmd_build, "build the FMUs and pack the SSP systems (skips what is up to date)")
     p.add_argument("names", nargs="*", help="FMU names (default: all, and pack every system)")
-    p.add_argument("-o", "--output", default="build", metavar="DIR",
-                   help="output folder: FMUs into DIR/fmus, packed systems into DIR/ssp (default: build)")
+    p.add_argument("-o", "--output", metavar="DIR",
+                   help="output folder: FMUs into DIR/fmus, packed systems into DIR/ssp (default: $ABS_COSIM_BUILD, "
+                        "else build); other commands use it with --fmus DIR or ABS_COSIM_BUILD=DIR")
     p.add_argument("--force", action="store_true", help="rebuild even if up to date")
 
     p = add("run", cmd_run, "co-simulate a system through its FMUs at 1 ms and print its metrics")
@@ -472,30 +401,62 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--stop-time", type=float, help="[s] upper bound of the run (default: the SSD's, 10 s); "
                    "the run ends when the car stops")
     p.add_argument("--step", type=float, help="[s] communication step (default: the SSD's, 1 ms)")
-    p.add_argument("-o", "--output", help="results CSV (time first, columns component.variable); a failed or interrupted run writes its rows to OUTPUT.failed.csv / OUTPUT.interrupted.csv instead")
+    p.add_argument("--fmus", metavar="DIR", help="take the FMUs from DIR (a folder of .fmu files, or the folder of "
+                   "'build -o DIR') instead of building them into build/fmus; for an .ssp, the components it lacks")
+    p.add_argument("-o", "--output", help="results file, format by suffix: .csv (FMI cross-check CSV, time first, "
+                   "columns component.variable), .mat (MATLAB: a struct per component), .parquet; a failed or "
+                   "interrupted run writes its rows to OUTPUT.failed.csv / OUTPUT.interrupted.csv instead")
+    p.add_argument("--output-interval", type=float, metavar="SECONDS",
+                   help="[s] write every row at this interval (a whole number of steps; the last row always)")
+    p.add_argument("--signals", action="append", metavar="NAMES",
+                   help="write only these signals, comma-separated names or patterns (plant.slip,controller.*); "
+                        "'abs-cosim info SYSTEM' lists them")
     p.add_argument("--plot", help="PNG of slip, reference, speeds and torque over time")
+
+    p = add("info", cmd_info, "describe a system: components, connections, every parameter with its value, unit, "
+            "range and where it is set, and the signals a run records")
+    p.add_argument("system", nargs="?", help="system name (default gsmc-constant) or a .ssp/.ssd path")
+    p.add_argument("--fmus", metavar="DIR", help="take the FMUs from DIR, as run does")
+    p.add_argument("--param", action="append", default=[], metavar="COMP.VAR=VALUE",
+                   help="show the values as run --param would set them (repeatable)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of tables")
 
     p = add("export", cmd_export, "export a system as one co-simulation FMU (fmpy container FMU)")
     p.add_argument("system", nargs="?", help="system name (default gsmc-constant) or a .ssp/.ssd path")
     p.add_argument("-o", "--output", default="closed_loop.fmu", help="FMU file (default closed_loop.fmu)")
     p.add_argument("--stop-time", type=float, default=2.6,
                    help="[s] stop time of the FMU's default experiment (default 2.6: every system stops before)")
+    p.add_argument("--fmus", metavar="DIR", help="take the FMUs from DIR, as run does")
 
     p = add("validate", cmd_validate, "validate FMUs (fmpy) and SSP systems (SSP 1.0 schema and wiring); "
             "exit code = number of problems")
     p.add_argument("paths", nargs="*", help=".fmu, .ssp, .ssd or SSP folder (default: build/fmus/*.fmu and "
                    "ssp/*); with --engine: system names or .ssp paths")
     p.add_argument("--engine", choices=("libcosim",), help="also run the systems in a second engine and compare "
-                   "every recorded signal with our Jacobi master")
+                   "every recorded signal with our Jacobi master (needs libcosimpy: pip install 'abs-cosim[test]')")
     p.add_argument("--stop-time", type=float, help="[s] with --engine: stop time (default: run to standstill)")
+
+    p = add("check", cmd_check, "compare FMU and system outputs with stored references (fmi-cross-check "
+            "layout); exit 0 all match, 1 a mismatch, 2 a usage error")
+    p.add_argument("references", help="reference folder (e.g. tests/data/crosscheck; see docs/CROSSCHECK.md)")
+    p.add_argument("--fmus", metavar="DIR", help="the FMUs to check (default: $ABS_COSIM_BUILD/fmus, else "
+                   "build/fmus; built there first if needed)")
+    p.add_argument("--ssp", metavar="DIR", help="read the systems from DIR/<system>.ssp (default: the "
+                   "repository's systems with the FMUs of --fmus)")
+    p.add_argument("--case", action="append", metavar="NAME", help="check only this case (repeatable)")
+    p.add_argument("--junit", metavar="FILE", help="also write the results as JUnit XML (what CI servers show)")
+    p.add_argument("--plots", metavar="DIR", help="folder for a picture of each failing signal: reference, "
+                   "result, tolerance band (default: beside --junit, else check-failures/)")
+    p.add_argument("--update", action="store_true", help="write new references from these FMUs instead of "
+                   "checking (review the diff before committing it)")
 
     p = add("report", cmd_report, "regenerate the paper's figures, the metrics over noise seeds, the claims "
             "measured and docs/REPORT.md, from the FMUs through the master")
-    p.add_argument("-o", "--output", default="docs/report", help="folder of the figures and tables (default docs/report)")
+    p.add_argument("-o", "--output", default=REPORT_FOLDER, help="folder of the figures and tables (default docs/report)")
     p.add_argument("--seeds", type=int, default=20, help="noise seeds per controller and reference (>= 2; default 20)")
     p.add_argument("--quick", action="store_true", help="reduced H x n grid, fewer spread seeds, no wet/ice probes")
     p.add_argument("--jobs", type=int, help="worker processes (default: the number of CPUs)")
-    p.add_argument("--markdown", help="path of the Markdown report (default: <output>/../REPORT.md)")
+    p.add_argument("--markdown", help="path of the Markdown report (default: OUTPUT/REPORT.md; docs/REPORT.md for docs/report)")
 
     p = add("sweep", cmd_sweep, "run a scenario sweep or Monte Carlo (TOML spec) on Dask into a Parquet "
             "dataset; resumes what is stored")
@@ -518,45 +479,67 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = None
     try:
-        from cosim.interrupts import install_command_line_handlers
+        from cosim.interrupts import install_command_line_handlers, received
 
         install_command_line_handlers()     # SIGINT/SIGTERM: clean-up blocks run, exit code 130/143
+        if received() is not None:          # one came while the interpreter was starting: stop here
+            raise KeyboardInterrupt
         ap = parser()
         args = ap.parse_args(argv)
         if not getattr(args, "func", None):
             ap.print_help()
             return 2
-        code = args.func(args)
-        from cosim.interrupts import swallowed
-
-        if swallowed() is not None:     # a signal Python ignored where it landed: still an interrupt
-            print("abs-cosim: interrupted", file=sys.stderr)
-            return 128 + swallowed()
-        return code
+        return _run_command(args)
     except BrokenPipeError:              # "abs-cosim run | head -1": the reader has gone, nothing to say
         _silence_stdout()
         return 0
     except KeyboardInterrupt as stop:    # Ctrl-C, or SIGTERM (cosim.interrupts.Interrupted)
+        from cosim.interrupts import received
+
         print("abs-cosim: interrupted", file=sys.stderr)
-        return getattr(stop, "exit_code", 130)
-    except Exception as error:  # one line for the user; the traceback with --debug
+        return getattr(stop, "exit_code", None) or 128 + (received() or 2)
+    except Exception as error:  # one line for the user; the traceback as well with --debug
         from cosim.interrupts import received
 
         if received() is not None:       # an interrupt that C code (an import) turned into another error
             print("abs-cosim: interrupted", file=sys.stderr)
             return 128 + received()
         if getattr(args, "debug", False):
-            raise
-        from cosim.build import BuildError
-        from cosim.master import ConfigurationError
-        from cosim.ssp import SspError
+            import traceback
 
-        known = (UsageError, BuildError, ConfigurationError, SspError, ValueError, FileNotFoundError,
-                 PermissionError, KeyError)
-        prefix = "error" if isinstance(error, known) else f"error ({type(error).__name__})"
-        text = str(error).strip("'\"") if isinstance(error, KeyError) else str(error)
-        print(f"abs-cosim: {prefix}: {_one_line(text) or type(error).__name__}", file=sys.stderr)
+            traceback.print_exc()        # and the same exit code as without --debug
+        print(f"abs-cosim: {_error_prefix(error)}: {_error_text(error)}", file=sys.stderr)
         return 2
+
+
+def _run_command(args) -> int:
+    """The command, with every temporary file it (or a library, or a worker process) makes inside one
+    folder that is removed when it ends, however it ends (cosim.files)."""
+    from cosim.files import temporary_files_in, temporary_folder
+    from cosim.interrupts import swallowed
+
+    with temporary_folder("command") as scratch, temporary_files_in(scratch):
+        code = args.func(args)
+    if swallowed() is not None:     # a signal Python ignored where it landed: still an interrupt
+        print("abs-cosim: interrupted", file=sys.stderr)
+        return 128 + swallowed()
+    return code
+
+
+def _error_prefix(error: Exception) -> str:
+    from cosim.archives import ArchiveError
+    from cosim.build import BuildError
+    from cosim.master import ConfigurationError
+    from cosim.ssp import SspError
+
+    known = (UsageError, BuildError, ConfigurationError, SspError, ArchiveError, ValueError, FileNotFoundError,
+             PermissionError, KeyError)
+    return "error" if isinstance(error, known) else f"error ({type(error).__name__})"
+
+
+def _error_text(error: Exception) -> str:
+    text = str(error).strip("'\"") if isinstance(error, KeyError) else str(error)
+    return one_line(text) or type(error).__name__
 
 
 def _silence_stdout() -> None:
@@ -570,10 +553,15 @@ def _silence_stdout() -> None:
 
 
 def entry() -> None:
-    """The console script: :func:`main`, then leave without pythonfmu's exit-time abort."""
-    from cosim.slave import exit_process
+    """The console script: :func:`main`, then leave without pythonfmu's exit-time abort once an FMU may
+    have been loaded (fmpy imported: by the master or by fmpy's own simulate_fmu); a command that never
+    imported fmpy, such as ``--help``, just exits."""
+    code = main()
+    if "fmpy" in sys.modules:
+        from cosim.slave import exit_process
 
-    exit_process(main())
+        exit_process(code, hard=True)
+    sys.exit(code)
 
 
 if __name__ == "__main__":

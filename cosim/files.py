@@ -17,7 +17,9 @@ error, Ctrl-C, SIGTERM turned into :class:`cosim.interrupts.Interrupted`) leaves
   own file; the target is always a complete one);
 * :func:`temporary_folder` - a new folder (in TMPDIR, or where asked), removed with everything in it
   when the block ends, however it ends. Child processes get it as their TMPDIR
-  (:func:`cosim.children.child_env`), so that what they leave when they are stopped goes with it.
+  (:func:`cosim.children.child_env`), so that what they leave when they are stopped goes with it;
+  the command line runs every command inside one (:func:`temporary_files_in`), so that nothing a
+  command or a library it uses leaves in TMPDIR outlives the command.
 """
 from __future__ import annotations
 
@@ -78,6 +80,28 @@ def temporary_folder(label: str, parent: str | os.PathLike | None = None) -> Ite
         yield Path(folder)
     finally:
         shutil.rmtree(folder, ignore_errors=True)
+
+
+@contextmanager
+def temporary_files_in(folder: str | os.PathLike) -> Iterator[None]:
+    """Within the block, every temporary file of this process (``tempfile``) and of the processes it
+    starts (TMPDIR, TMP, TEMP) goes into ``folder``; the previous settings come back afterwards. With
+    a :func:`temporary_folder` around it, whatever a library or a stopped worker process leaves behind
+    (Dask's scratch space, a worker's unpacked FMUs) goes with the folder."""
+    names = ("TMPDIR", "TMP", "TEMP")
+    saved = {name: os.environ.get(name) for name in names}
+    saved_tempdir = tempfile.tempdir
+    os.environ.update(dict.fromkeys(names, str(folder)))
+    tempfile.tempdir = str(folder)
+    try:
+        yield
+    finally:
+        tempfile.tempdir = saved_tempdir
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
 
 
 def atomic_write(path: str | os.PathLike, write: Callable[[str], object]) -> Path:

@@ -121,6 +121,27 @@ def received() -> int | None:
     return _received
 
 
+def _early(signum, _frame) -> None:
+    global _received
+    if _received is None:
+        _received = signum
+
+
+def record_early() -> None:
+    """For a command line, as its very first act: until :func:`install_command_line_handlers` runs,
+    SIGINT and SIGTERM are only recorded (:func:`received`), so that a signal while the command line's
+    modules are imported ends it quietly with 130/143 instead of a KeyboardInterrupt traceback. What
+    comes before this (the interpreter's own start-up, ~50-100 ms: ``site`` and the import machinery)
+    cannot be covered by any code of ours: a SIGINT there ends Python the default way (a traceback
+    from the interpreter, exit -2, which a shell shows as 130) and a SIGTERM ends it at once (-15,
+    143), before anything of ours is loaded or written."""
+    if threading.current_thread() is not threading.main_thread():
+        return
+    for signum in SIGNALS:
+        if signal.getsignal(signum) in (signal.SIG_DFL, signal.default_int_handler):
+            signal.signal(signum, _early)
+
+
 def install_command_line_handlers() -> None:
     """For a command line: SIGINT and SIGTERM raise :class:`Interrupted` (so clean-up blocks run and the
     exit code is 130 or 143, instead of dying at once from SIGTERM with temp folders left), and the
@@ -136,7 +157,7 @@ def install_command_line_handlers() -> None:
         raise Interrupted(signum)
 
     for signum in SIGNALS:
-        if signal.getsignal(signum) in (signal.SIG_DFL, signal.default_int_handler):
+        if signal.getsignal(signum) in (signal.SIG_DFL, signal.default_int_handler, _early):
             signal.signal(signum, raise_interrupted)
     if getattr(sys.unraisablehook, "__module__", None) != __name__:
         previous = sys.unraisablehook

@@ -57,6 +57,28 @@ class Connection:
         return f"{self.source}.{self.output} -> {self.target}.{self.input}"
 
 
+def time_grid_problem(start_time: float, stop_time: float, step: float) -> str | None:
+    """Why ``start_time`` .. ``stop_time`` is no grid of whole communication steps of ``step`` (None: it
+    is): not a whole number of steps (rounding would run to another time than asked for), fewer than
+    one step, or times so large that a double cannot tell two steps apart (its spacing there above a
+    millionth of a step: t_k = t_0 + k h would not be the grid). The master refuses it; ``validate``
+    reports it (one rule)."""
+    steps = (stop_time - start_time) / step
+    n = int(round(steps))
+    if n < 1:
+        return (f"stop time {stop_time!r} s is less than one communication step of {step!r} s after the start "
+                f"time {start_time!r} s (the shortest run: {start_time + step:.9g} s)")
+    if abs(steps - n) > 1e-6:
+        return (f"stop time {stop_time!r} s is not a whole number of communication steps of {step!r} s from "
+                f"the start time {start_time!r} s (nearest: {start_time + max(n, 1) * step:.9g} s)")
+    spacing = math.ulp(max(abs(start_time), abs(stop_time)))
+    if spacing > 1e-6 * step:
+        return (f"start time {start_time!r} s and stop time {stop_time!r} s: at such times doubles are "
+                f"{spacing:.3g} s apart, too coarse for steps of {step!r} s (keep |t| below "
+                f"{1e-6 * step / 2.0 ** -52:.3g} s)")
+    return None
+
+
 class ConfigurationError(ValueError):
     """The system cannot be simulated as described (unknown variable, type mismatch, bad step...)."""
 
@@ -233,6 +255,9 @@ class Master:
             raise ConfigurationError(f"step = {step!r} is not allowed: the communication step must be > 0 s")
         if not (math.isfinite(start_time) and math.isfinite(stop_time) and stop_time > start_time):
             raise ConfigurationError(f"stop time {stop_time!r} must be greater than start time {start_time!r}")
+        problem = time_grid_problem(start_time, stop_time, step)
+        if problem:
+            raise ConfigurationError(problem)
         self.slaves = dict(slaves)
         self.connections = list(connections)
         self.step = float(step)
@@ -242,13 +267,7 @@ class Master:
         self.parameters = {k: dict(v) for k, v in (parameters or {}).items()}
         self.stop_when = stop_when
         self.progress = progress
-        steps = (self.stop_time - self.start_time) / self.step
-        self.n_steps = int(round(steps))
-        if abs(steps - self.n_steps) > 1e-6:    # rounding would run to another time than asked for
-            raise ConfigurationError(
-                f"stop time {self.stop_time!r} s is not a whole number of communication steps of "
-                f"{self.step!r} s from the start time {self.start_time!r} s (nearest: "
-                f"{self.start_time + max(self.n_steps, 1) * self.step:.9g} s)")
+        self.n_steps = int(round((self.stop_time - self.start_time) / self.step))
         self._check()
         self.order = self._order()
 

@@ -117,6 +117,13 @@ def compute(data: np.ndarray, band: float = SETTLING_BAND) -> Metrics:
                    variation / duration if duration > 0 else math.nan, active_time)
 
 
+def _cell(fmt: str, value: float) -> str:
+    """``value`` in the column's format, or in 4 significant digits when that is longer than 12
+    characters (a torque limit of 1e308 would otherwise print 309 digits)."""
+    text = fmt.format(value)
+    return text if len(text) <= 12 else f"{value:.4g}"
+
+
 def table(rows: dict[str, Metrics]) -> str:
     """A plain text table: one column per run (e.g. per controller), one row per metric."""
     names = list(rows)
@@ -124,7 +131,7 @@ def table(rows: dict[str, Metrics]) -> str:
     cols = [max(12, len(n) + 2) for n in names]
     lines = [" " * width + "".join(n.rjust(c) for n, c in zip(names, cols))]
     for key, (label, unit, fmt) in COLUMNS.items():
-        cells = [fmt.format(getattr(rows[n], key)) for n in names]
+        cells = [_cell(fmt, getattr(rows[n], key)) for n in names]
         lines.append(f"{label} [{unit}]".ljust(width) + "".join(v.rjust(c) for v, c in zip(cells, cols)))
     return "\n".join(lines)
 

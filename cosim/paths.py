@@ -3,11 +3,12 @@
 The FMU adapter scripts (``fmus/``) and the SSP templates (``ssp/``) live at the top of the
 repository. A wheel carries them as package data (``cosim/fmu_sources``, ``cosim/ssp_templates``,
 mapped in ``pyproject.toml``); a source checkout or an editable install reads them in place. Nothing
-is ever written next to them: outputs go under :data:`BUILD` in the current directory, or where
-``-o`` says.
+is ever written next to them: outputs go under :data:`BUILD` - ``build/`` in the current directory, or
+the folder ``ABS_COSIM_BUILD`` names (read when the process starts) - or where ``-o`` says.
 """
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 _PACKAGE = Path(__file__).resolve().parent
@@ -25,8 +26,11 @@ LOADER_SOURCE: Path = FMU_SOURCES / "loader" / "abs_cosim_loader.c"
 #: The SSP templates: ``<system>/SystemStructure.ssd`` and ``<system>/resources/*.ssv``.
 SSP_SOURCES: Path = _shipped("ssp_templates", "ssp")
 
-#: Default output folder, relative to the current directory.
-BUILD = Path("build")
+#: The environment variable that moves the default output folder (``abs-cosim build`` writes there and
+#: every other command takes its FMUs from there): for a session or a CI job whose build lives elsewhere.
+BUILD_VARIABLE = "ABS_COSIM_BUILD"
+#: Default output folder: ``$ABS_COSIM_BUILD``, else ``build`` relative to the current directory.
+BUILD = Path(os.environ.get(BUILD_VARIABLE) or "build")
 FMU_DIR = BUILD / "fmus"
 SSP_DIR = BUILD / "ssp"
 

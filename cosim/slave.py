@@ -11,7 +11,7 @@ import shutil
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
-from . import interrupts
+from . import archives, interrupts
 from .contract import Getter, Setter, Stepper
 from .files import unpack_folder
 from .values import Variable, convert
@@ -20,7 +20,7 @@ from .values import Variable, convert
 _loaded = False
 
 
-def exit_process(code: int) -> None:
+def exit_process(code: int, hard: bool = False) -> None:
     """End the process with ``code``; after FMUs were loaded, without running C++ static destructors.
 
     pythonfmu 0.7.0's library-unload destructor touches its static interpreter state after the C++
@@ -39,7 +39,7 @@ def exit_process(code: int) -> None:
                 os.dup2(os.open(os.devnull, os.O_WRONLY), stream.fileno())
             except (OSError, ValueError):
                 pass
-    if _loaded:
+    if _loaded or hard:       # hard: the caller loaded FMUs by other means (fmpy directly)
         os._exit(code)
     sys.exit(code)
 
@@ -82,6 +82,10 @@ class FmuSlave:
         self._alive = False             # instantiated and not yet freed
         self._fatal = False             # an FMI call returned fmi2Fatal: no further call is allowed
         try:
+            archives.check_fmu(path)       # a zip bomb or an empty model description, before fmpy reads it
+        except archives.ArchiveError as error:
+            raise ValueError(f"{instance_name}: {error}") from None
+        try:
             self.md = read_model_description(str(path), validate=True)
         except Exception as error:       # a corrupt archive, a broken or invalid modelDescription.xml
             why = " ".join(str(error).split()) or type(error).__name__
@@ -104,12 +108,11 @@ class FmuSlave:
             raise
 
     def _load(self, path: Path, instance_name: str) -> None:
-        from fmpy import extract
         from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, defaultCallbacks
 
         try:
-            extract(str(path), self._dir)
-        except Exception as error:
+            archives.extract(path, self._dir, archives.FMU_LIMITS)    # counted: never beyond the limits
+        except (archives.ArchiveError, OSError) as error:
             raise ValueError(f"{instance_name}: {path} cannot be unpacked: {error}") from None
 
         def logger(_env, _name, status, category, message):

@@ -7,8 +7,10 @@ Layout of one system in the repository (an unpacked SSP)::
 
 The SSD references each FMU as ``resources/<Model>.fmu``. ``abs-cosim build`` packs the folder and the
 built FMUs into ``build/ssp/<name>.ssp``; reading an SSD from the repository folder, where no FMU is
-stored, falls back to ``build/fmus/<Model>.fmu`` (an ``.ssp`` archive never does: it must hold its
-FMUs). Connectors carry the units of the FMU variables.
+stored, falls back to ``build/fmus/<Model>.fmu`` (an ``.ssp`` archive only to a folder the user names,
+``run --fmus DIR``). Whatever the SSD says, nothing outside the archive or the folder is read: one
+confinement rule (:func:`member`) for every FMU and SSV reference. Connectors carry the units of the
+FMU variables.
 
 What other engines need, side by side (docs/HOSTS.md has the measurements):
 
@@ -35,17 +37,15 @@ from __future__ import annotations
 
 import hashlib
 import math
-import os
 import shutil
 import tempfile
 import zipfile
-import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 from xml.etree import ElementTree as ET
 
-from . import registry, scenario, stamps
+from . import archives, registry, scenario, stamps
 from .files import replacing
 from .master import Connection
 from .paths import FMU_DIR, SSP_SOURCES
@@ -241,6 +241,9 @@ class SystemDescription:
     folder: Path | None = None
     _tmp: str | None = field(default=None, repr=False)
     archive: Path | None = None              # the .ssp it was unpacked from
+    #: instance name -> {variable: where its value is set}: the SSV's path in the system
+    #: (``resources/plant.ssv``) or ``SystemStructure.ssd`` for a value bound in the SSD itself
+    parameter_sources: dict[str, dict[str, str]] = field(default_factory=dict)
 
     def describe(self, path: Path) -> str:
         """``path`` as a user knows it: ``system.ssp:resources/AbsRig.fmu`` for a file unpacked from
@@ -304,9 +307,11 @@ def read_ssv(path: Path) -> dict[str, Any]:
 def read_system(path: str | Path, fmu_dir: Path | None = None) -> SystemDescription:
     """Read an ``.ssp`` archive, an unpacked SSP folder or its ``SystemStructure.ssd``.
 
-    Validates the SSD and SSVs against the SSP 1.0 schema. FMUs are looked up relative to the SSD and,
-    for a folder or an SSD (not an archive, which must hold its FMUs), failing that in ``fmu_dir``
-    (default ``build/fmus``). An archive is unpacked by :func:`extract_archive` (size limits).
+    Validates the SSD and SSVs against the SSP 1.0 schema. Every file the SSD names (FMUs, SSVs) must
+    lie inside the system (:func:`member`: no absolute path, no ``../``). A component whose FMU is not
+    there is taken by its file name from ``fmu_dir`` when given (the folder the user names); a folder
+    or an SSD (never an archive) also falls back to ``build/fmus``. An archive is unpacked by
+    :func:`extract_archive` (size limits).
     """
     path = Path(path)
     tmp = None
@@ -323,60 +328,40 @@ def read_system(path: str | Path, fmu_dir: Path | None = None) -> SystemDescript
     return _read_system(path, path if path.is_dir() else path.parent, fmu_dir, None, archive)
 
 
-#: Limits on unpacking an ``.ssp`` (a zip bomb is refused before anything is written): members, the
-#: total unpacked size, and the compression ratio of one member. This project's archives hold 7
-#: members, ~2.3 MB unpacked, ratio < 4.
-MAX_MEMBERS = 1000
-MAX_UNPACKED_BYTES = 200 * 2**20
-MAX_RATIO = 100
-
-
 def extract_archive(path: Path) -> str:
-    """Unpack the ``.ssp`` ``path`` into a new temporary folder (returned; the caller removes it).
-
-    Refused with :class:`SspError` naming the archive and the member: not a zip file, more than
-    :data:`MAX_MEMBERS` members, more than :data:`MAX_UNPACKED_BYTES` unpacked, a member compressed
-    more than :data:`MAX_RATIO` : 1, a member whose data is corrupt (CRC or deflate error), or a member
-    that would land outside the folder. Counted while unpacking, not only from the declared sizes."""
+    """Unpack the ``.ssp`` ``path`` into a new temporary folder (returned; the caller removes it), within
+    :data:`cosim.archives.SSP_LIMITS` (members, sizes, compression ratio, member names: refused with
+    :class:`SspError` naming the archive and the member; nothing is left behind)."""
     tmp = tempfile.mkdtemp(prefix="abs-cosim-ssp-")
-    member = None
     try:
-        with zipfile.ZipFile(path) as zf:
-            infos = zf.infolist()
-            if len(infos) > MAX_MEMBERS:
-                raise SspError(f"{path}: {len(infos)} members in the archive; at most {MAX_MEMBERS} are allowed")
-            total = 0
-            root = os.path.realpath(tmp)
-            for info in infos:
-                member = info.filename
-                target = os.path.realpath(os.path.join(tmp, member))
-                if os.path.commonpath([root, target]) != root:
-                    raise SspError(f"{path}: member {member!r} would be unpacked outside the archive's folder")
-                if info.is_dir():
-                    os.makedirs(target, exist_ok=True)
-                    continue
-                if info.file_size > MAX_RATIO * max(info.compress_size, 1024):
-                    raise SspError(f"{path}: member {member!r} unpacks to {info.file_size} bytes from "
-                                   f"{info.compress_size} (more than {MAX_RATIO}:1): refused as a zip bomb")
-                os.makedirs(os.path.dirname(target), exist_ok=True)
-                with zf.open(info) as src, open(target, "wb") as dst:
-                    while chunk := src.read(1 << 20):
-                        total += len(chunk)
-                        if total > MAX_UNPACKED_BYTES:
-                            raise SspError(f"{path}: unpacking member {member!r} exceeds "
-                                           f"{MAX_UNPACKED_BYTES // 2**20} MB in all: refused")
-                        dst.write(chunk)
-    except zipfile.BadZipFile as error:
+        archives.extract(path, tmp, archives.SSP_LIMITS)
+    except archives.ArchiveError as error:
         shutil.rmtree(tmp, ignore_errors=True)
-        which = f" member {member!r}:" if member else ""
-        raise SspError(f"{path}:{which} not a valid SSP archive ({error})") from None
-    except (zlib.error, EOFError, OSError) as error:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise SspError(f"{path}: member {member!r} cannot be unpacked ({error})") from None
+        raise SspError(str(error)) from None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return tmp
+
+
+def member(root: Path, reference: str | None, where: str) -> Path:
+    """The file an SSD's ``source`` attribute ``reference`` names, relative to the system's ``root``
+    folder (the unpacked archive, or the SSP folder the user named): the one confinement rule of this
+    reader. An absolute reference, a URI, or one that climbs out of ``root`` (``../``, a symbolic
+    link) is refused with :class:`SspError` naming ``where`` (the component or parameter set):
+    an archive's FMUs and SSVs come from the archive, never from elsewhere on the machine."""
+    if not reference:
+        raise SspError(f"{where}: no source given")
+    if "://" in reference or reference.startswith("file:"):
+        raise SspError(f"{where}: source {reference!r} is a URI; only files inside the system are read")
+    why = archives.member_problem(reference)
+    if why:
+        raise SspError(f"{where}: source {reference!r} {why}: only files inside the system ({root}) are read")
+    path = root / reference
+    if path.exists() and not archives.is_inside(path, root):
+        raise SspError(f"{where}: source {reference!r} leads outside the system ({root}) through a "
+                       "symbolic link: refused")
+    return path
 
 
 def _read_system(path: Path, folder: Path, fmu_dir: Path | None, tmp: str | None, archive: bool
@@ -390,32 +375,29 @@ def _read_system(path: Path, folder: Path, fmu_dir: Path | None, tmp: str | None
         raise SspError("invalid SSD: " + "; ".join(problems[:3]))
     root = ET.parse(ssd).getroot()
     system = root.find("ssd:System", NS)
-    fmu_dir = Path(fmu_dir) if fmu_dir else FMU_DIR
     components: dict[str, Path] = {}
     parameters: dict[str, dict[str, Any]] = {}
+    sources: dict[str, dict[str, str]] = {}
     for c in system.findall("ssd:Elements/ssd:Component", NS):
         name, source = c.get("name"), c.get("source")
         if name in components:
             raise SspError(f"{path}: component name {name!r} is used twice; component names must be unique")
-        # an archive is self-contained: its FMUs are never taken from elsewhere
-        candidates = [ssd.parent / source] + ([] if archive else [fmu_dir / Path(source).name])
-        found = next((p for p in candidates if p.exists()), None)
-        if found is None:
-            if archive:
-                raise SspError(f"component {name!r}: FMU {source} is not in the archive {path}")
-            raise SspError(f"component {name!r}: FMU {source} not found (looked in "
-                           f"{', '.join(str(p.parent) for p in candidates)}); run 'abs-cosim build'")
-        components[name] = found
+        components[name] = _component_fmu(path, folder, name, source, fmu_dir, archive)
         values: dict[str, Any] = {}
+        where: dict[str, str] = {}
         for b in c.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
             if b.get("source"):
-                ssv = ssd.parent / b.get("source")
+                ssv = member(folder, b.get("source"), f"component {name!r}: parameter set")
                 if not ssv.exists():
                     raise SspError(f"component {name!r}: parameter set {b.get('source')} not found")
-                values.update(read_ssv(ssv))
+                read = read_ssv(ssv)
+                values.update(read)
+                where.update(dict.fromkeys(read, str(b.get("source"))))
             for p in b.iter(_q("ssv", "Parameter")):
                 values[p.get("name")] = _parameter_value(p, str(ssd))
+                where[p.get("name")] = ssd.name
         parameters[name] = values
+        sources[name] = where
     connections = []
     for c in system.findall("ssd:Connections/ssd:Connection", NS):
         start, end = c.get("startElement"), c.get("endElement")
@@ -442,7 +424,26 @@ def _read_system(path: Path, folder: Path, fmu_dir: Path | None, tmp: str | None
     if not (math.isfinite(step) and step > 0):
         raise SspError(f"{ssd}: step = {step!r} is not allowed: the communication step must be > 0 s")
     return SystemDescription(_system_name(root.get("name")), components, connections, parameters, step, start_time,
-                             stop_time, folder, tmp, path if archive else None)
+                             stop_time, folder, tmp, path if archive else None, sources)
+
+
+def _component_fmu(path: Path, folder: Path, name: str, source: str | None, fmu_dir: Path | None,
+                   archive: bool) -> Path:
+    """The FMU of component ``name``: the system's own file (:func:`member`), else, by its file name,
+    from ``fmu_dir`` - for an archive only when the caller names that folder (``--fmus``), for an SSP
+    folder or SSD also the default ``build/fmus`` (the repository's templates hold no FMUs)."""
+    where = f"component {name!r}"
+    own = member(folder, source, where)
+    if own.is_file():
+        return own
+    fallback = Path(fmu_dir) if fmu_dir is not None else (None if archive else FMU_DIR)
+    if fallback is not None and (fallback / Path(str(source)).name).is_file():
+        return fallback / Path(str(source)).name
+    if archive:
+        extra = f" nor in {fallback}" if fallback is not None else " (name a folder of FMUs with --fmus)"
+        raise SspError(f"{where}: FMU {source} is not in the archive {path}{extra}")
+    looked = ", ".join(str(p) for p in (own.parent, fallback) if p is not None)
+    raise SspError(f"{where}: FMU {source} not found (looked in {looked}); run 'abs-cosim build'")
 
 
 # -- packing ------------------------------------------------------------------------------------

@@ -106,11 +106,19 @@ def fmpy_validate(fmu_path: str | Path) -> list[str]:
         return [f"fmpy cannot read {path}: {error}"]
 
 
-def fmutool_installed() -> bool:
-    """Whether fmu-manipulation-toolbox (fmutool) is installed in this interpreter's environment."""
+def installed(module: str) -> bool:
+    """Whether ``module`` can be imported in this interpreter's environment (without importing it)."""
     from importlib.util import find_spec
 
-    return find_spec("fmu_manipulation_toolbox") is not None
+    try:
+        return find_spec(module) is not None
+    except (ImportError, ValueError):      # a module hidden or broken in this environment
+        return False
+
+
+def fmutool_installed() -> bool:
+    """Whether fmu-manipulation-toolbox (fmutool) is installed in this interpreter's environment."""
+    return installed("fmu_manipulation_toolbox")
 
 
 def check_fmu(fmu_path: str | Path, fmutool: bool = True) -> list[str]:

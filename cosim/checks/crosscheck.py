@@ -41,6 +41,7 @@ import math
 import os
 import shutil
 import sys
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -53,7 +54,8 @@ from ..master import write_csv
 from ..paths import FMU_DIR, SSP_SOURCES
 from .compare import common_rows, first_beyond, signal_differences
 from .crosscheck_cases import CONTROLLER_INPUTS, STEP, Case, CrossCheckError, cases
-from .crosscheck_files import _case_json, _index, _readme, _versions, read_csv, read_opt, write_opt
+from .crosscheck_files import (case_json, index_text, read_csv, read_opt, readme, stored_cases, tolerances,
+                               versions, write_opt)
 
 __all__ = ["Case", "CaseReport", "CrossCheckError", "SignalReport", "STEP", "cases", "check", "check_case",
            "compare", "format_report", "main", "produce", "read_csv", "run_fmu", "run_system", "write"]
@@ -83,7 +85,7 @@ def run_system(name: str, fmu_dir: Path = FMU_DIR, ssp_dir: Path | None = None,
     return result.data
 
 
-def run_fmu(path: Path, inputs: np.ndarray, outputs: Sequence[str], start_values: dict[str, Any],
+def run_fmu(path: Path, inputs: np.ndarray | None, outputs: Sequence[str], start_values: dict[str, Any],
             stop_time: float, step: float = STEP, start_time: float = 0.0) -> np.ndarray:
     """One FMU alone through ``fmpy.simulate_fmu`` (module docstring)."""
     import fmpy
@@ -125,7 +127,7 @@ def produce(case: Case, fmu_dir: Path = FMU_DIR, ssp_dir: Path | None = None,
     if case.kind == "system":
         data = run_system(case.model, fmu_dir, ssp_dir, stop_time=stop_time)
         return _select(data, case.outputs), None
-    if inputs is None:
+    if inputs is None and (case.input_function is not None or case.source_system is not None):
         if case.input_function is not None:
             inputs = _sampled_input(case.input_function, case.input_name, case.stop_time, STEP)
         else:
@@ -135,7 +137,9 @@ def produce(case: Case, fmu_dir: Path = FMU_DIR, ssp_dir: Path | None = None,
             loop = loops[case.source_system]
             inputs = _structured({"time": loop["time"],
                                   **{k: np.asarray(loop[v], dtype=np.float64) for k, v in CONTROLLER_INPUTS.items()}})
-    stop = stop_time if stop_time is not None else float(inputs["time"][-1])
+    stop = stop_time if stop_time is not None else (float(inputs["time"][-1]) if inputs is not None else case.stop_time)
+    if stop is None:
+        raise CrossCheckError(f"case {case.name}: no inputs and no stop time to run {case.model} to")
     result = run_fmu(Path(fmu_dir) / f"{case.model}.fmu", inputs, case.outputs, case.start_values, stop)
     return _select(result, case.outputs), inputs
 
@@ -158,7 +162,7 @@ def write(folder: Path, fmu_dir: Path = FMU_DIR, ssp_dir: Path | None = None,
                                   f"replaces the whole folder, so give a new folder or the reference folder")
     all_cases = cases()
     models = sorted({m for c in all_cases for m in _models(c, ssp_dir)})
-    versions = _versions(fmu_dir, models)
+    produced_with = versions(fmu_dir, models)
     staging = folder.with_name(folder.name + ".partial")
     shutil.rmtree(staging, ignore_errors=True)
     loops: dict[str, np.ndarray] = {}
@@ -178,15 +182,15 @@ def write(folder: Path, fmu_dir: Path = FMU_DIR, ssp_dir: Path | None = None,
         if inputs is not None:
             write_csv(target / f"{case.model}_in.csv", inputs)
         write_opt(target / f"{case.model}_ref.opt", 0.0, stop, STEP, case.rel_tol)
-        info = _case_json(case, len(data), stop, versions, _models(case, ssp_dir))
+        info = case_json(case, len(data), stop, produced_with, _models(case, ssp_dir))
         (target / "crosscheck.json").write_text(json.dumps(info, indent=2, sort_keys=True) + "\n")
-        (target / "ReadMe.md").write_text(_readme(case, info, inputs is not None))
+        (target / "ReadMe.md").write_text(readme(case, info, inputs is not None))
         size = sum(p.stat().st_size for p in target.iterdir())
         summary.append((case, len(data), stop, size))
         written.append(target)
         if progress:
             progress(f"wrote {folder / case.folder}: {len(data)} rows to t = {stop:g} s, {size / 1024:.0f} KiB")
-    (staging / "README.md").write_text(_index(summary, versions))
+    (staging / "README.md").write_text(index_text(summary, produced_with))
     if folder.exists():
         shutil.rmtree(folder)
     staging.rename(folder)
@@ -200,6 +204,12 @@ class SignalReport:
     deviation: float          # max |y - y_ref| / scale (Booleans: number of differing rows)
     boolean: bool
     identical: bool
+    tolerance: float = 0.0    # the RelTol it was held to (Booleans: 0 differing rows)
+    scale: float = 1.0        # what the RelTol is relative to: the reference's range
+
+    @property
+    def passed(self) -> bool:
+        return self.deviation <= self.tolerance
 
 
 @dataclass
@@ -209,6 +219,10 @@ class CaseReport:
     signals: list[SignalReport] = field(default_factory=list)
     rows: int = 0
     band_outliers: float | None = None      # fmpy validate_signal fraction, worst signal (None: not run)
+    seconds: float = 0.0                     # wall time of the simulation and the comparison
+    error: bool = False                      # the case could not be simulated (not a mismatch)
+    result: np.ndarray | None = field(default=None, repr=False)
+    reference: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def passed(self) -> bool:
@@ -248,14 +262,15 @@ def _boolean_signal(name: str, err: np.ndarray, y: np.ndarray, y_ref: np.ndarray
         i = differ[0]
         problems.append(f"{name}: differs at {len(differ)} rows, first at t = {t[i]:.6g} s "
                         f"({int(y[i])}, reference {int(y_ref[i])})")
-    return SignalReport(name, float(len(differ)), True, len(differ) == 0), problems
+    return SignalReport(name, float(len(differ)), True, len(differ) == 0, 0.0, 1.0), problems
 
 
 def _real_signal(name: str, err: np.ndarray, y: np.ndarray, y_ref: np.ndarray, t: np.ndarray, rel_tol: float
                  ) -> tuple[SignalReport, list[str]]:
     if not np.all(np.isfinite(y)):
         i = int(np.flatnonzero(~np.isfinite(y))[0])
-        return SignalReport(name, math.inf, False, False), [f"{name}: not finite at t = {t[i]:.6g} s ({y[i]})"]
+        return (SignalReport(name, math.inf, False, False, rel_tol, _scale(y_ref)),
+                [f"{name}: not finite at t = {t[i]:.6g} s ({y[i]})"])
     scale = _scale(y_ref)
     dev = float(np.max(err) / scale) if len(err) else 0.0
     problems = []
@@ -263,9 +278,9 @@ def _real_signal(name: str, err: np.ndarray, y: np.ndarray, y_ref: np.ndarray, t
         i = int(np.argmax(err))
         first = first_beyond(err, rel_tol * scale)
         problems.append(f"{name}: deviates by {dev:.3g} of its range {scale:.4g} (tolerance {rel_tol:g}), "
-                        f"largest at t = {t[i]:.6g} s ({y[i]!r}, reference {y_ref[i]!r}), first beyond the "
+                        f"largest at t = {t[i]:.6g} s ({float(y[i])!r}, reference {float(y_ref[i])!r}), first beyond the "
                         f"tolerance at t = {t[first]:.6g} s")
-    return SignalReport(name, dev, False, not np.any(err > 0)), problems
+    return SignalReport(name, dev, False, not np.any(err > 0), rel_tol, scale), problems
 
 
 def _band_outliers(result: np.ndarray, reference: np.ndarray, n: int) -> tuple[float | None, str]:
@@ -292,8 +307,10 @@ def _band_outliers(result: np.ndarray, reference: np.ndarray, n: int) -> tuple[f
 
 
 def compare(result: np.ndarray, reference: np.ndarray, rel_tol: float, step: float = STEP,
-            booleans: Sequence[str] = (), band: bool = True) -> tuple[list[str], list[SignalReport], float | None]:
-    """Problems (empty: passed), per-signal deviations and fmpy's band outlier fraction."""
+            booleans: Sequence[str] = (), band: bool = True, tolerances: dict[str, float] | None = None
+            ) -> tuple[list[str], list[SignalReport], float | None]:
+    """Problems (empty: passed), per-signal deviations and fmpy's band outlier fraction; a signal
+    named in ``tolerances`` is held to its own RelTol instead of ``rel_tol``."""
     t, t_ref = np.asarray(result["time"], float), np.asarray(reference["time"], float)
     n = common_rows(result, reference)
     problems = _grid_problems(t, t_ref, step)
@@ -307,7 +324,7 @@ def compare(result: np.ndarray, reference: np.ndarray, rel_tol: float, step: flo
         if name in booleans:
             report, found = _boolean_signal(name, errors[name], y, y_ref, t)
         else:
-            report, found = _real_signal(name, errors[name], y, y_ref, t, rel_tol)
+            report, found = _real_signal(name, errors[name], y, y_ref, t, (tolerances or {}).get(name, rel_tol))
         reports.append(report)
         problems += found
     outliers = None
@@ -320,7 +337,9 @@ def compare(result: np.ndarray, reference: np.ndarray, rel_tol: float, step: flo
 
 
 def check_case(case: Case, folder: Path, fmu_dir: Path = FMU_DIR, ssp_dir: Path | None = None) -> CaseReport:
-    """Simulate ``case`` with the built FMUs and compare with its stored reference in ``folder``."""
+    """Simulate ``case`` with the built FMUs and compare with its stored reference in ``folder``
+    (RelTol from ``_ref.opt``, per signal from ``crosscheck.json``'s "tolerances")."""
+    started = time.perf_counter()
     where = Path(folder) / case.folder
     reference = read_csv(where / f"{case.model}_ref.csv")
     opts = read_opt(where / f"{case.model}_ref.opt")
@@ -330,25 +349,31 @@ def check_case(case: Case, folder: Path, fmu_dir: Path = FMU_DIR, ssp_dir: Path 
     missing = [s for s in case.outputs if s not in reference.dtype.names]
     if missing:
         return CaseReport(case, [f"the reference lacks {', '.join(missing)}: regenerate it"])
-    inputs = read_csv(where / f"{case.model}_in.csv") if case.kind == "fmu" else None
+    has_inputs = case.kind == "fmu" and (where / f"{case.model}_in.csv").exists()
+    inputs = read_csv(where / f"{case.model}_in.csv") if has_inputs else None
     try:
         result, _ = produce(case, fmu_dir, ssp_dir, inputs=inputs, stop_time=stop)
     except CrossCheckError:
         raise
     except Exception as error:     # the FMU failed: a mismatch, not a usage error
-        return CaseReport(case, [f"simulation failed: {error}"])
+        return CaseReport(case, [f"simulation failed: {error}"], seconds=time.perf_counter() - started,
+                          error=True, reference=reference)
     booleans = [n for n in result.dtype.names if result.dtype[n] == np.bool_]
-    problems, signals, outliers = compare(result, reference, opts["RelTol"], step, booleans)
-    return CaseReport(case, problems, signals, len(result), outliers)
+    problems, signals, outliers = compare(result, reference, opts["RelTol"], step, booleans,
+                                          tolerances=tolerances(where))
+    return CaseReport(case, problems, signals, len(result), outliers, time.perf_counter() - started,
+                      result=result, reference=reference)
 
 
 def check(folder: Path, fmu_dir: Path = FMU_DIR, ssp_dir: Path | None = None, names: Sequence[str] | None = None,
           progress: Callable[[CaseReport], None] | None = None) -> list[CaseReport]:
-    """Check every case (or those named) against ``folder``."""
+    """Check every case ``folder`` holds (:func:`cosim.checks.crosscheck_files.stored_cases`), or those named."""
     folder = Path(folder)
     if not folder.is_dir():
         raise CrossCheckError(f"reference folder {folder} not found")
-    selected = cases()
+    selected = stored_cases(folder)
+    if not selected:
+        raise CrossCheckError(f"{folder} holds no reference (no fmus/*/<Model>_ref.csv or systems/*/<System>_ref.csv)")
     if names:
         unknown = sorted(set(names) - {c.name for c in selected})
         if unknown:

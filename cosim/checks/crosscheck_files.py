@@ -37,7 +37,8 @@ def read_opt(path: Path) -> dict[str, float]:
     return read_ref_opt_file(str(path))
 
 
-def _versions(fmu_dir: Path, models: Sequence[str]) -> dict[str, Any]:
+def versions(fmu_dir: Path, models: Sequence[str]) -> dict[str, Any]:
+    """What a reference was produced with: fmpy, numpy, Python, the platform and each FMU's GUID."""
     import fmpy
     from fmpy import read_model_description
 
@@ -51,7 +52,8 @@ def _versions(fmu_dir: Path, models: Sequence[str]) -> dict[str, Any]:
     return out
 
 
-def _case_json(case: Case, rows: int, stop: float, versions: dict[str, Any], models: Sequence[str]) -> dict:
+def case_json(case: Case, rows: int, stop: float, versions: dict[str, Any], models: Sequence[str]) -> dict:
+    """The case's ``crosscheck.json``: what it is, how it was produced, its signals and tolerance."""
     info: dict[str, Any] = {"case": case.name, "kind": case.kind, "model": case.model,
                             "description": case.description, "signals": list(case.outputs),
                             "rows": rows, "step": STEP, "stop_time": stop, "rel_tol": case.rel_tol}
@@ -69,7 +71,8 @@ def _case_json(case: Case, rows: int, stop: float, versions: dict[str, Any], mod
     return info
 
 
-def _readme(case: Case, info: dict, has_input: bool) -> str:
+def readme(case: Case, info: dict, has_input: bool) -> str:
+    """The case's ``ReadMe.md``."""
     files = ([f"`{case.model}_ref.csv` (outputs)"] + ([f"`{case.model}_in.csv` (inputs)"] if has_input else [])
              + [f"`{case.model}_ref.opt` (StartTime, StopTime, StepSize, RelTol)",
                 "`crosscheck.json` (the same, machine-readable)"])
@@ -101,7 +104,8 @@ def _readme(case: Case, info: dict, has_input: bool) -> str:
     return "\n".join(lines)
 
 
-def _index(summary, versions) -> str:
+def index_text(summary, versions) -> str:
+    """The reference folder's ``README.md``: one row per case."""
     total = sum(s for *_, s in summary)
     lines = ["# Reference results (FMI cross-check layout)", "",
              "Written by `python -m cosim.checks.crosscheck write tests/data/crosscheck`; checked by "
@@ -113,3 +117,55 @@ def _index(summary, versions) -> str:
     lines += ["", f"Total {total / 1024:.0f} KiB. Produced with fmpy {versions['fmpy']}, numpy {versions['numpy']}, "
               f"Python {versions['python']} ({versions['platform']}).", ""]
     return "\n".join(lines)
+
+
+# -- the cases a reference folder holds -----------------------------------------------------------------------------
+#: The two kinds of case and the folder each lives in.
+KIND_FOLDERS = {"fmu": "fmus", "system": "systems"}
+
+
+def _case_info(folder: Path) -> dict[str, Any]:
+    path = folder / "crosscheck.json"
+    if not path.exists():
+        return {}
+    try:
+        info = json.loads(path.read_text())
+    except (OSError, ValueError) as error:
+        raise CrossCheckError(f"{path}: not readable JSON ({error})") from None
+    if not isinstance(info, dict):
+        raise CrossCheckError(f"{path}: expected a JSON object")
+    return info
+
+
+def tolerances(folder: Path) -> dict[str, float]:
+    """Per-signal RelTol of the case in ``folder``: ``crosscheck.json``'s ``"tolerances"`` (signal ->
+    RelTol); a signal not named there takes the RelTol of ``_ref.opt``."""
+    given = _case_info(folder).get("tolerances", {})
+    if not isinstance(given, dict) or not all(isinstance(v, (int, float)) and v >= 0 for v in given.values()):
+        raise CrossCheckError(f"{folder / 'crosscheck.json'}: \"tolerances\" must map signal names to RelTol >= 0")
+    return {str(k): float(v) for k, v in given.items()}
+
+
+def stored_cases(folder: Path) -> list[Case]:
+    """Every case the reference ``folder`` holds, found from its files (not from this project's list):
+    each folder under ``fmus/`` or ``systems/`` (at any depth) with one ``<Model>_ref.csv``. Its signals
+    are the reference's columns; start values and description come from ``crosscheck.json`` when there
+    is one (the fmi-cross-check layout itself has none: an FMU then starts from its start values)."""
+    found = []
+    for kind, sub in KIND_FOLDERS.items():
+        base = Path(folder) / sub
+        for ref in sorted(base.rglob("*_ref.csv")) if base.is_dir() else []:
+            where = ref.parent
+            refs = sorted(where.glob("*_ref.csv"))
+            if len(refs) != 1:
+                raise CrossCheckError(f"{where}: {len(refs)} *_ref.csv files; a case folder holds one")
+            with open(ref, newline="") as f:
+                header = [h.strip().strip('"') for h in f.readline().strip().split(",")]
+            if not header or header[0] != "time":
+                raise CrossCheckError(f"{ref}: the first column must be time (FMI cross-check rules)")
+            info = _case_info(where)
+            model = ref.name[: -len("_ref.csv")]
+            found.append(Case(where.relative_to(base).as_posix(), kind, model, tuple(header[1:]),
+                              str(info.get("description", f"{model} ({kind})")),
+                              start_values=dict(info.get("start_values", {}))))
+    return found

@@ -8,6 +8,7 @@ Every problem is one string, prefixed with the file it is about.
 """
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -22,10 +23,26 @@ def default_paths() -> list[Path]:
 
 
 def fmu_problems(path: Path) -> list[str]:
-    """fmpy validate and, when installed, fmutool's check of one FMU."""
+    """One FMU: the archive limits and member names (:mod:`cosim.archives`, as ``run`` refuses them), a
+    readable model description, then fmpy validate and, when installed, fmutool's check."""
     if not path.exists():
         return [f"{path}: file not found"]
+    first = archive_problem(path)
+    if first:
+        return [f"{path}: {first}"]
     return [f"{path}: {p}" for p in compliance.check_fmu(path, fmutool=compliance.fmutool_installed())]
+
+
+def archive_problem(fmu: Path) -> str | None:
+    """Why ``fmu`` would be refused before it is read (a zip bomb, a ``../`` member, an empty or broken
+    model description: :func:`cosim.archives.check_fmu`, as ``run`` refuses it), or None."""
+    from ..archives import ArchiveError, check_fmu
+
+    try:
+        check_fmu(fmu)
+    except ArchiveError as error:
+        return str(error).replace(f"{fmu}: ", "", 1)
+    return None
 
 
 #: The parameter a sampled component (the reference, the controllers) refuses every other
@@ -44,6 +61,10 @@ def system_wiring_problems(system, path: Path) -> list[str]:
 
     components, descriptions, problems = {}, {}, []
     for name, fmu in system.components.items():
+        refused = archive_problem(fmu)
+        if refused:
+            problems.append(f"component {name!r}: {system.describe(fmu)}: {refused}")
+            continue
         try:
             descriptions[name] = read_model_description(str(fmu), validate=True)
         except Exception as error:
@@ -65,7 +86,7 @@ def run_problems(system, descriptions: Mapping[str, Any], components: Mapping[st
     whole number of steps, and a step other than a sampled component's sample time."""
     import math
 
-    from ..master import ConfigurationError, dependency_order
+    from ..master import ConfigurationError, dependency_order, time_grid_problem
     from ..values import convert
     from ..wiring import feedthrough
 
@@ -82,6 +103,9 @@ def run_problems(system, descriptions: Mapping[str, Any], components: Mapping[st
             except ValueError as error:
                 problems.append(f"parameter {comp}.{error}")
                 continue
+            if var.type == "Real" and not math.isfinite(number):
+                problems.append(f"parameter {comp}.{name} = {value!r} is not a finite number")
+                continue
             if var.type in ("Real", "Integer"):
                 low, high = (None if x is None else float(x) for x in (var.min, var.max))
                 if (low is not None and number < low) or (high is not None and number > high):
@@ -97,12 +121,11 @@ def run_problems(system, descriptions: Mapping[str, Any], components: Mapping[st
             if abs(system.step - ts) > 1e-9 * ts:
                 problems.append(f"component {comp!r}: the communication step {system.step:g} s is not its "
                                 f"sample time {SAMPLE_TIME} = {ts:g} s (it refuses every other step)")
-    steps = (system.stop_time - system.start_time) / system.step
-    if not (math.isfinite(steps) and steps > 0):
-        problems.append(f"stop time {system.stop_time!r} s must be greater than start time {system.start_time!r} s")
-    elif abs(steps - round(steps)) > 1e-6:
-        problems.append(f"stop time {system.stop_time!r} s is not a whole number of communication steps of "
-                        f"{system.step!r} s")
+    start, stop = system.start_time, system.stop_time
+    if not (math.isfinite(start) and math.isfinite(stop) and stop > start):
+        problems.append(f"stop time {stop!r} s must be greater than start time {start!r} s")
+    elif time_grid_problem(start, stop, system.step):
+        problems.append(str(time_grid_problem(start, stop, system.step)))
     return problems
 
 
@@ -137,3 +160,51 @@ def engine_problems(report: Mapping[str, Any]) -> int:
         return 0
     differing = [n for n, d in report.get("signals", {}).items() if d.get("max_abs", 0) > report.get("tolerance", 0)]
     return max(1, len(differing)) + len(report.get("errors", []))
+
+
+# -- the command ------------------------------------------------------------------------------------
+def _engines(args) -> int:
+    """Run each system in libcosim and in our Jacobi master (cosim.checks.engines); print the comparison."""
+    from ..arguments import UsageError, positive
+    from ..selection import prepare, selected
+    from .engines import compare_engines, format_comparison
+
+    if not compliance.installed("libcosimpy"):
+        raise UsageError("--engine libcosim needs libcosimpy, which comes with the test extra: "
+                         "pip install 'abs-cosim[test]'")
+    if not args.paths:
+        raise UsageError("--engine libcosim needs a system: a name such as gsmc-constant or an .ssp path")
+    positive("--stop-time", args.stop_time, "s", "the stop time")
+    named = {item: selected(argparse.Namespace(system=item)) for item in args.paths}   # all checked first
+    problems = 0
+    for item in args.paths:
+        with prepare(argparse.Namespace(system=item, fmus=None), named[item]) as system:
+            report = compare_engines(system.folder or item, stop_time=args.stop_time)
+        print(format_comparison(report))
+        problems += engine_problems(report)
+    print(f"{problems} problem(s) in {len(args.paths)} system(s)")
+    return min(problems, 255)
+
+
+def run_validate(args) -> int:
+    """Each file's verdict followed by its problems, in the order given; a check that could not run
+    (fmutool not installed) is said, not skipped silently."""
+    from ..arguments import UsageError
+
+    if args.engine == "libcosim":
+        return _engines(args)
+    paths = [Path(p) for p in args.paths] or default_paths()
+    if not paths:
+        raise UsageError("nothing to validate: run 'abs-cosim build' first or name the files")
+    problems = 0
+    for path in paths:
+        found = validate_path(path)
+        problems += len(found)
+        print(f"{'ok' if not found else f'{len(found)} problem(s)'}: {path}")
+        for line in found:
+            print(f"  {line}")
+    if any(p.suffix == ".fmu" for p in paths) and not compliance.fmutool_installed():
+        print("note: fmutool's check did not run (fmu-manipulation-toolbox is not installed; it comes with "
+              "pip install 'abs-cosim[test]'): the FMUs were checked by fmpy only")
+    print(f"{problems} problem(s) in {len(paths)} file(s)")
+    return min(problems, 255)

@@ -1,0 +1,106 @@
+"""The system a command works on, from its arguments: a named system (``gsmc-constant``, or picked
+with ``--controller``/``--reference``) or the path of an ``.ssp``, ``.ssd`` or SSP folder, and where its
+FMUs come from (``--fmus DIR``, else ``build/fmus`` - or ``$ABS_COSIM_BUILD/fmus`` - built there first
+when out of date, with a word on stderr since that takes 10-20 s).
+
+:func:`selected` checks the arguments before any work; :func:`prepare` then builds what is needed and
+reads the system.
+"""
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+from .arguments import UsageError, close_matches, readable_folder
+
+
+def is_path(system: str) -> bool:
+    return system.endswith((".ssp", ".ssd")) or os.sep in system or Path(system).is_dir()
+
+
+def system_name(system: str | None, controller: str | None, reference: str | None) -> str:
+    """The named system that ``system`` (default gsmc-constant), ``--controller`` and ``--reference``
+    pick; an option that contradicts the named system is an error, not silently preferred."""
+    from . import registry
+
+    name = system or registry.DEFAULT_SYSTEM
+    try:
+        c0, r0 = registry.system(name)
+    except ValueError as error:
+        raise UsageError(f"{error}{close_matches(name, registry.SYSTEMS)}") from None
+    for option, given, own in (("--controller", controller, c0), ("--reference", reference, r0)):
+        if system and given and given != own:
+            raise UsageError(f"{option} {given} contradicts the system {system} (its {option[2:]} is {own}): "
+                             f"name the system ({given if option == '--controller' else c0}-"
+                             f"{r0 if option == '--controller' else given}) or give only the options")
+    c, r = controller or c0, reference or r0
+    if c not in registry.CONTROLLERS:
+        raise UsageError(f"unknown controller {c!r}; choose one of {', '.join(registry.CONTROLLERS)}")
+    if r not in registry.REFERENCES:
+        raise UsageError(f"unknown reference {r!r}; choose one of {', '.join(registry.REFERENCES)}")
+    return f"{c}-{r}"
+
+
+def selected(args) -> str | None:
+    """The system the arguments name, checked before any work: a named system (its name), a path
+    (None), and --controller/--reference that must not contradict it."""
+    system = getattr(args, "system", None)
+    controller, reference = getattr(args, "controller", None), getattr(args, "reference", None)
+    if system and is_path(system):
+        if controller or reference:
+            raise UsageError("--controller and --reference select a named system; they cannot change "
+                             f"the system file {system}")
+        if not Path(system).exists():
+            raise UsageError(f"system file not found: {system}")
+        return None
+    return system_name(system, controller, reference)
+
+
+def build_if_needed(fmu_dir: Path) -> None:
+    """Build what is out of date in ``fmu_dir``; when that is anything, say so first (on stderr: stdout
+    carries the results), since the first build takes 10-20 s."""
+    from .build import build_all, out_of_date
+
+    missing = out_of_date(fmu_dir)
+    if missing:
+        print(f"abs-cosim: building {len(missing)} FMU(s) into {fmu_dir} ({', '.join(missing)}); this takes "
+              "10-20 s once, later commands reuse them", file=sys.stderr, flush=True)
+    build_all(fmu_dir, progress=(lambda line: print(f"  {line}", file=sys.stderr, flush=True)) if missing else None)
+
+
+def prepare(args, name: str | None):
+    """The SystemDescription to run: the named system ``name`` (its template with the FMUs of
+    ``--fmus DIR``, else those of build/fmus, built there first if needed) or the path of an .ssp, .ssd
+    or SSP folder (components it lacks from ``--fmus DIR``)."""
+    from .paths import FMU_DIR, SSP_SOURCES
+    from .ssp import SspError, read_system
+
+    fmus = fmu_folder(getattr(args, "fmus", None))
+    try:
+        if name is None:
+            return read_system(args.system, fmu_dir=fmus)
+        if fmus is None:
+            build_if_needed(FMU_DIR)
+        return read_system(SSP_SOURCES / name, fmu_dir=fmus or FMU_DIR)
+    except SspError as error:
+        raise UsageError(str(error)) from None
+
+
+def fmu_folder(path: str | None) -> Path | None:
+    """``--fmus DIR``: a folder of FMUs, or a build folder (``build -o DIR``) whose ``fmus/`` holds them."""
+    folder = readable_folder("--fmus", path)
+    if folder is not None and not any(folder.glob("*.fmu")) and (folder / "fmus").is_dir():
+        return folder / "fmus"
+    return folder
+
+
+def prepare_fmus(path: str | None) -> Path:
+    """The FMU folder of ``check``: ``--fmus DIR``, else the default build folder, built if needed."""
+    from .paths import FMU_DIR
+
+    folder = fmu_folder(path)
+    if folder is None:
+        build_if_needed(FMU_DIR)
+        folder = FMU_DIR
+    return folder
