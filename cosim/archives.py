@@ -30,7 +30,11 @@ from pathlib import PurePosixPath
 
 
 class ArchiveError(ValueError):
-    """An archive that is refused (the message names the archive and, where there is one, the member)."""
+    """An archive that is refused: ``"<path>: <reason>"``, the reason naming the member where there is one."""
+
+    def __init__(self, path: str | os.PathLike, reason: str):
+        self.path, self.reason = str(path), reason
+        super().__init__(f"{path}: {reason}")
 
 
 @dataclass(frozen=True)
@@ -85,23 +89,23 @@ def check(path: str | os.PathLike, limits: Limits) -> list[zipfile.ZipInfo]:
         with zipfile.ZipFile(path) as zf:
             infos = zf.infolist()
     except (zipfile.BadZipFile, OSError, EOFError) as error:
-        raise ArchiveError(f"{path}: not a valid zip archive ({error})") from None
+        raise ArchiveError(path, f"not a zip archive ({error})") from None
     if len(infos) > limits.members:
-        raise ArchiveError(f"{path}: {len(infos)} members; at most {limits.members} are allowed")
+        raise ArchiveError(path, f"{len(infos)} members; at most {limits.members} are allowed")
     total = 0
     for info in infos:
         why = member_problem(info.filename) or _kind_problem(info)
         if why:
-            raise ArchiveError(f"{path}: member {info.filename!r} {why}: refused")
+            raise ArchiveError(path, f"member {info.filename!r} {why}: refused")
         if info.file_size > limits.ratio * max(info.compress_size, 1024):
-            raise ArchiveError(f"{path}: member {info.filename!r} unpacks to {info.file_size} bytes from "
+            raise ArchiveError(path, f"member {info.filename!r} unpacks to {info.file_size} bytes from "
                                f"{info.compress_size} (more than {limits.ratio}:1): refused as a zip bomb")
         if info.file_size > limits.member_bytes:
-            raise ArchiveError(f"{path}: member {info.filename!r} unpacks to {info.file_size} bytes; at most "
+            raise ArchiveError(path, f"member {info.filename!r} unpacks to {info.file_size} bytes; at most "
                                f"{limits.member_bytes // 2**20} MiB per member are allowed")
         total += info.file_size
         if total > limits.total_bytes:
-            raise ArchiveError(f"{path}: unpacks to more than {limits.total_bytes // 2**20} MiB in all "
+            raise ArchiveError(path, f"unpacks to more than {limits.total_bytes // 2**20} MiB in all "
                                f"(at member {info.filename!r}): refused")
     return infos
 
@@ -119,7 +123,7 @@ def extract(path: str | os.PathLike, folder: str | os.PathLike, limits: Limits) 
                 member = info.filename
                 target = os.path.realpath(os.path.join(root, member))
                 if os.path.commonpath([root, target]) != root:     # the names were checked: belt and braces
-                    raise ArchiveError(f"{path}: member {member!r} would be unpacked outside the folder")
+                    raise ArchiveError(path, f"member {member!r} would be unpacked outside the folder")
                 if info.is_dir():
                     os.makedirs(target, exist_ok=True)
                     continue
@@ -130,13 +134,13 @@ def extract(path: str | os.PathLike, folder: str | os.PathLike, limits: Limits) 
                         written += len(chunk)
                         total += len(chunk)
                         if written > info.file_size or total > limits.total_bytes:
-                            raise ArchiveError(f"{path}: member {member!r} unpacks to more than it declares "
+                            raise ArchiveError(path, f"member {member!r} unpacks to more than it declares "
                                                f"or beyond {limits.total_bytes // 2**20} MiB in all: refused")
                         dst.write(chunk)
     except zipfile.BadZipFile as error:
-        raise ArchiveError(f"{path}: member {member!r}: not a valid archive ({error})") from None
+        raise ArchiveError(path, f"member {member!r}: not a valid archive ({error})") from None
     except (zlib.error, EOFError) as error:
-        raise ArchiveError(f"{path}: member {member!r} cannot be unpacked ({error})") from None
+        raise ArchiveError(path, f"member {member!r} cannot be unpacked ({error})") from None
 
 
 def read_member(path: str | os.PathLike, name: str, limits: Limits) -> bytes:
@@ -146,9 +150,9 @@ def read_member(path: str | os.PathLike, name: str, limits: Limits) -> bytes:
         with zipfile.ZipFile(path) as zf:
             return zf.read(name)
     except KeyError:
-        raise ArchiveError(f"{path}: has no member {name!r}") from None
+        raise ArchiveError(path, f"has no member {name!r}") from None
     except (zipfile.BadZipFile, zlib.error, EOFError) as error:
-        raise ArchiveError(f"{path}: member {name!r} cannot be read ({error})") from None
+        raise ArchiveError(path, f"member {name!r} cannot be read ({error})") from None
 
 
 def check_fmu(path: str | os.PathLike) -> None:
@@ -159,13 +163,13 @@ def check_fmu(path: str | os.PathLike) -> None:
 
     data = read_member(path, "modelDescription.xml", FMU_LIMITS)
     if not data.strip():
-        raise ArchiveError(f"{path}: modelDescription.xml is empty")
+        raise ArchiveError(path, f"modelDescription.xml is empty")
     try:
         root = ET.fromstring(data)
     except ET.ParseError as error:
-        raise ArchiveError(f"{path}: modelDescription.xml is not well-formed XML ({error})") from None
+        raise ArchiveError(path, f"modelDescription.xml is not well-formed XML ({error})") from None
     if root.tag != "fmiModelDescription":
-        raise ArchiveError(f"{path}: modelDescription.xml has the root element <{root.tag}>, "
+        raise ArchiveError(path, f"modelDescription.xml has the root element <{root.tag}>, "
                            "not <fmiModelDescription>")
 
 

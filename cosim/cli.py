@@ -124,10 +124,10 @@ def _run_options(args) -> dict:
     from cosim.results import format_problem
 
     out = writable(args.output, "results")
-    if out is not None and format_problem(out):
-        raise UsageError(f"cannot write results {out}: {format_problem(out)}")
     plot = _plot_path(args.plot, "plot")
     distinct(("-o", out), ("--plot", plot))
+    if out is not None and format_problem(out):
+        raise UsageError(f"cannot write results {out}: {format_problem(out)}")
     positive("--step", args.step, "s", "the communication step")
     positive("--stop-time", args.stop_time, "s", "the stop time")
     positive("--output-interval", args.output_interval, "s", "the output interval")

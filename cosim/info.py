@@ -28,9 +28,9 @@ def model_descriptions(system) -> dict[str, Any]:
             archives.check_fmu(fmu)
             out[name] = read_model_description(str(fmu), validate=False)
         except archives.ArchiveError as error:
-            raise ValueError(f"component {name!r}: {str(error).replace(str(fmu), where)}") from None
+            raise ValueError(f"{name}: {where} is not a valid FMU: {error.reason}") from None
         except Exception as error:       # noqa: BLE001 - fmpy raises whatever the XML parser does
-            raise ValueError(f"component {name!r}: {where} is not a valid FMU: "
+            raise ValueError(f"{name}: {where} is not a valid FMU: "
                              f"{' '.join(str(error).split()) or type(error).__name__}") from None
     return out
 

@@ -116,6 +116,14 @@ def swallowed() -> int | None:
     return _swallowed
 
 
+def note(signum: int) -> None:
+    """For code that handles SIGINT/SIGTERM itself (the sweep engine stops its cluster first): record
+    the signal so that the command line still exits 128 + its number (143 after SIGTERM)."""
+    global _received
+    if _received is None:
+        _received = signum
+
+
 def received() -> int | None:
     """The first SIGINT/SIGTERM this module's handlers (held or not) received in this process, or None."""
     return _received

@@ -1,6 +1,6 @@
 """A run's results as files: the signals and rows a user asked for, in the format the file's suffix names.
 
-Formats (:data:`FORMATS`, chosen by the suffix of ``run -o``):
+Formats (:data:`FORMATS`, chosen by the suffix of ``run -o``; a name without one gets CSV):
 
 * ``.csv`` - the FMI cross-check CSV (:func:`cosim.master.write_csv`): a quoted header, time first,
   every value as the shortest decimal that reads back to the same double, Booleans as 0/1;
@@ -39,11 +39,12 @@ def names(data: np.ndarray) -> tuple[str, ...]:
 
 
 def format_problem(path: str | Path) -> str | None:
-    """Why results cannot be written to ``path`` (its suffix names no format), or None."""
+    """Why results cannot be written to ``path`` (its suffix names no format we write), or None; a
+    name without a suffix (``-o /dev/stdout``, ``-o results``) gets CSV."""
     suffix = Path(path).suffix.lower()
-    if suffix in FORMATS:
+    if suffix in FORMATS or not suffix:
         return None
-    return (f"its suffix {suffix or '(none)'} names no result format; use "
+    return (f"its suffix {suffix} names no result format; use "
             + ", ".join(f"{s} ({what})" for s, what in FORMATS.items()))
 
 

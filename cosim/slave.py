@@ -84,7 +84,7 @@ class FmuSlave:
         try:
             archives.check_fmu(path)       # a zip bomb or an empty model description, before fmpy reads it
         except archives.ArchiveError as error:
-            raise ValueError(f"{instance_name}: {error}") from None
+            raise ValueError(f"{instance_name}: {path} is not a valid FMU: {error.reason}") from None
         try:
             self.md = read_model_description(str(path), validate=True)
         except Exception as error:       # a corrupt archive, a broken or invalid modelDescription.xml

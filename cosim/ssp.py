@@ -212,8 +212,9 @@ def schema_problems(path: Path, schema: str) -> list[str]:
     return [f"{path}:{e.line}: {e.message}" for e in validator.error_log]
 
 
-def validate_folder(folder: Path) -> list[str]:
-    """Schema problems of an unpacked SSP: its SSD and every SSV it references."""
+def validate_folder(folder: Path, label: str | Path | None = None) -> list[str]:
+    """Schema problems of an unpacked SSP: its SSD and every SSV it references (inside the system,
+    :func:`member`; ``label`` names the system as the user knows it)."""
     folder = Path(folder)
     ssd = folder / "SystemStructure.ssd"
     problems = schema_problems(ssd, "SystemStructureDescription.xsd")
@@ -222,7 +223,12 @@ def validate_folder(folder: Path) -> list[str]:
     root = ET.parse(ssd).getroot()
     for b in root.iter(_q("ssd", "ParameterBinding")):
         if b.get("source"):
-            problems += schema_problems(folder / b.get("source"), "SystemStructureParameterValues.xsd")
+            try:          # the confinement rule first: a file outside the system is never opened
+                ssv = member(folder, b.get("source"), "parameter set", label)
+            except SspError as error:
+                problems.append(str(error))
+                continue
+            problems += schema_problems(ssv, "SystemStructureParameterValues.xsd")
     return problems
 
 
@@ -344,23 +350,24 @@ def extract_archive(path: Path) -> str:
     return tmp
 
 
-def member(root: Path, reference: str | None, where: str) -> Path:
+def member(root: Path, reference: str | None, where: str, label: str | Path | None = None) -> Path:
     """The file an SSD's ``source`` attribute ``reference`` names, relative to the system's ``root``
-    folder (the unpacked archive, or the SSP folder the user named): the one confinement rule of this
-    reader. An absolute reference, a URI, or one that climbs out of ``root`` (``../``, a symbolic
-    link) is refused with :class:`SspError` naming ``where`` (the component or parameter set):
-    an archive's FMUs and SSVs come from the archive, never from elsewhere on the machine."""
+    folder (the unpacked archive, or the SSP folder the user named; ``label`` is how the user knows it,
+    e.g. the ``.ssp``): the one confinement rule of this reader. An absolute reference, a URI, or one
+    that climbs out of ``root`` (``../``, a symbolic link) is refused with :class:`SspError` naming
+    ``where`` (the component or parameter set): a system's FMUs and SSVs come from inside it, never
+    from elsewhere on the machine."""
+    inside = label or root
     if not reference:
         raise SspError(f"{where}: no source given")
     if "://" in reference or reference.startswith("file:"):
-        raise SspError(f"{where}: source {reference!r} is a URI; only files inside the system are read")
+        raise SspError(f"{where}: source {reference!r} is a URI: refused, only files inside {inside} are read")
     why = archives.member_problem(reference)
     if why:
-        raise SspError(f"{where}: source {reference!r} {why}: only files inside the system ({root}) are read")
+        raise SspError(f"{where}: source {reference!r} {why}: refused, only files inside {inside} are read")
     path = root / reference
     if path.exists() and not archives.is_inside(path, root):
-        raise SspError(f"{where}: source {reference!r} leads outside the system ({root}) through a "
-                       "symbolic link: refused")
+        raise SspError(f"{where}: source {reference!r} leads outside {inside} through a symbolic link: refused")
     return path
 
 
@@ -387,7 +394,7 @@ def _read_system(path: Path, folder: Path, fmu_dir: Path | None, tmp: str | None
         where: dict[str, str] = {}
         for b in c.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
             if b.get("source"):
-                ssv = member(folder, b.get("source"), f"component {name!r}: parameter set")
+                ssv = member(folder, b.get("source"), f"component {name!r}: parameter set", path)
                 if not ssv.exists():
                     raise SspError(f"component {name!r}: parameter set {b.get('source')} not found")
                 read = read_ssv(ssv)
@@ -433,7 +440,7 @@ def _component_fmu(path: Path, folder: Path, name: str, source: str | None, fmu_
     from ``fmu_dir`` - for an archive only when the caller names that folder (``--fmus``), for an SSP
     folder or SSD also the default ``build/fmus`` (the repository's templates hold no FMUs)."""
     where = f"component {name!r}"
-    own = member(folder, source, where)
+    own = member(folder, source, where, path)
     if own.is_file():
         return own
     fallback = Path(fmu_dir) if fmu_dir is not None else (None if archive else FMU_DIR)

@@ -118,10 +118,14 @@ class Cli:
 
     def __call__(self, *args, env: dict | None = None, cwd: Path = ROOT, timeout: float = 300,
                  tmp_ok: bool = False, input: str | None = None) -> subprocess.CompletedProcess:
+        return self.python("-m", "cosim.cli", *args, env=env, cwd=cwd, timeout=timeout, tmp_ok=tmp_ok, input=input)
+
+    def python(self, *args, env: dict | None = None, cwd: Path = ROOT, timeout: float = 300,
+               tmp_ok: bool = False, input: str | None = None) -> subprocess.CompletedProcess:
+        """``python ARGS`` under the same rules (e.g. ``-c`` code that calls :func:`cosim.cli.main`)."""
         tmpdir = self._tmpdir()
-        p = subprocess.run([sys.executable, "-m", "cosim.cli", *map(str, args)], cwd=cwd,
-                           env=self._env(env, tmpdir), capture_output=True, text=True, timeout=timeout,
-                           input=input)
+        p = subprocess.run([sys.executable, *map(str, args)], cwd=cwd, env=self._env(env, tmpdir),
+                           capture_output=True, text=True, timeout=timeout, input=input)
         if not tmp_ok:
             self.assert_empty(tmpdir, p)
         return p
@@ -135,6 +139,15 @@ class Cli:
                                 env=self._env(env, tmpdir), **kwargs)
         proc.tmpdir = tmpdir
         return proc
+
+    @staticmethod
+    def temporaries(tmpdir: Path, pattern: str) -> list[Path]:
+        """What a running call has made in its TMPDIR that matches ``pattern``, at any depth (the CLI
+        runs each command inside a folder of its own there, cosim.files.temporary_files_in)."""
+        try:
+            return list(tmpdir.rglob(pattern))
+        except OSError:          # removed while being listed
+            return []
 
     @staticmethod
     def assert_empty(tmpdir: Path, p=None) -> None:

@@ -146,7 +146,7 @@ def ssp_problems(path: str | Path) -> list[str]:
     except SspError as error:
         return [str(error)]
     try:
-        problems = validate_folder(Path(tmp))
+        problems = validate_folder(Path(tmp), path)
         return [p.replace(tmp, f"{path}!") for p in problems]
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -41,7 +41,7 @@ def archive_problem(fmu: Path) -> str | None:
     try:
         check_fmu(fmu)
     except ArchiveError as error:
-        return str(error).replace(f"{fmu}: ", "", 1)
+        return f"not a valid FMU: {error.reason}"
     return None
 
 
@@ -63,7 +63,7 @@ def system_wiring_problems(system, path: Path) -> list[str]:
     for name, fmu in system.components.items():
         refused = archive_problem(fmu)
         if refused:
-            problems.append(f"component {name!r}: {system.describe(fmu)}: {refused}")
+            problems.append(f"component {name!r}: {system.describe(fmu)} is {refused}")
             continue
         try:
             descriptions[name] = read_model_description(str(fmu), validate=True)

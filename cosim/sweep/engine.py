@@ -26,6 +26,8 @@ import time
 import warnings
 from typing import Any, Callable, Iterable, Iterator
 
+from .. import interrupts
+
 ENV_SCHEDULER = "DASK_SCHEDULER_ADDRESS"
 #: Dask settings of the local cluster. The statistical profiler samples each worker's stack every
 #: 10 ms and keeps a profile per second for the last 1000 s, and the transfer logs keep 1000 entries:
@@ -53,6 +55,7 @@ def stop_on_signals() -> Iterator[None]:
         return
 
     def handler(signum, frame):
+        interrupts.note(signum)          # the command line's exit code: 128 + signum
         if _STOP.is_set():
             raise KeyboardInterrupt(f"signal {signum}")
         _STOP.set()

@@ -79,9 +79,9 @@ def wait_for(predicate, proc, what: str, timeout: float = 300.0) -> None:
         time.sleep(0.001)
 
 
-def inside_build_folder(tmpdir: Path, prefix: str | tuple[str, ...]) -> bool:
+def inside_build_folder(cli, tmpdir: Path, prefix: str | tuple[str, ...]) -> bool:
     """True once a child of the build has made ``prefix*`` in the build's own temporary folder."""
-    for folder in tmpdir.glob("abs-cosim-build-*"):
+    for folder in cli.temporaries(tmpdir, "abs-cosim-build-*"):
         try:
             if any(entry.startswith(prefix) for entry in os.listdir(folder)):
                 return True
@@ -95,9 +95,9 @@ def inside_build_folder(tmpdir: Path, prefix: str | tuple[str, ...]) -> bool:
 #: packing of the systems (the first .ssp appears). Only AbsRig is built (the other FMUs are copied
 #: in, up to date), so the next build has little to do.
 POINTS = {
-    "pythonfmu": lambda tmpdir, out: inside_build_folder(tmpdir, "pythonfmu"),
-    "compiler": lambda tmpdir, out: inside_build_folder(tmpdir, ("cc", "loader")),
-    "packing": lambda tmpdir, out: any((out / "ssp").glob("*.ssp*")) if (out / "ssp").is_dir() else False,
+    "pythonfmu": lambda cli, tmpdir, out: inside_build_folder(cli, tmpdir, "pythonfmu"),
+    "compiler": lambda cli, tmpdir, out: inside_build_folder(cli, tmpdir, ("cc", "loader")),
+    "packing": lambda cli, tmpdir, out: any((out / "ssp").glob("*.ssp*")) if (out / "ssp").is_dir() else False,
 }
 
 
@@ -107,7 +107,7 @@ def test_an_interrupted_build_leaves_only_complete_outputs(cli, fmus, tmp_path, 
     # one FMU to build (or none, to interrupt the packing): the rest is up to date
     out = seeded(tmp_path / "out", fmus, but=None if point == "packing" else "AbsRig")
     p = cli.popen("build", "-o", out)
-    wait_for(lambda: POINTS[point](p.tmpdir, out), p, point)
+    wait_for(lambda: POINTS[point](cli, p.tmpdir, out), p, point)
     p.send_signal(signum)
     stdout, stderr = p.communicate(timeout=120)
     assert p.returncode == 128 + signum, (stdout, stderr)

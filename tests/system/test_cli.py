@@ -206,7 +206,7 @@ BAD = {
     "type mismatch": ("type", ["plant.stopped -> controller.slip", "type mismatch", "Boolean", "Real"]),
     "step 0": (["run", "--step", "0"], ["--step", "> 0"]),
     "step -1": (["run", "--step", "-1"], ["--step", "> 0"]),
-    "stop <= start": (["run", "--stop-time", "0"], ["stop time 0.0", "start time 0.0"]),
+    "stop <= start": (["run", "--stop-time", "0"], ["--stop-time 0.0", "> 0 s"]),
     "unknown parameter": (["run", "--param", "plant.nonexistent=1"], ["plant has no variable 'nonexistent'"]),
     # fmi2Integer is 32-bit: these used to wrap modulo 2**32 (seed 0's results, H = 10) and exit 0
     "seed beyond 32 bits": (["run", "--seed", "4294967296"],
@@ -286,3 +286,122 @@ def test_plot_friction_writes_the_png_and_prints_the_peak_table(cli, tmp_path):
     umask = os.umask(0)
     os.umask(umask)
     assert out.stat().st_mode & 0o777 == 0o666 & ~umask, "the file follows the umask, not mkstemp's 0600"
+
+
+# -- first contact (issue: a fresh folder, the README's commands) ---------------------------------------
+@pytest.mark.parametrize("args, words", [
+    (["run", "--param", "plant.noise_power"], ["--param 'plant.noise_power'", "component.variable=value"]),
+    (["run", "--param", "=3"], ["--param '=3'"]),
+    (["run", "-o", "{tmp}/out.xlsx"], ["out.xlsx", ".xlsx names no result format", ".mat"]),
+    (["run", "--plot", "{tmp}/x.bmpx"], ["x.bmpx"]),
+    (["run", "--output-interval", "0"], ["--output-interval 0.0", "> 0 s"]),
+    (["run", "--signals", ","], ["--signals"]),
+    (["run", "--stop-time", "-1"], ["--stop-time -1.0"]),
+    (["run", "--fmus", "{tmp}/nowhere"], ["--fmus", "nowhere", "no such folder"]),
+    (["run", "--controller", "pid", "gsmc-constant"], ["--controller pid contradicts the system gsmc-constant"]),
+    (["run", "--reference", "velocity", "pid-constant"], ["--reference velocity contradicts", "pid-velocity"]),
+    (["run", "gsmc-constnt"], ["unknown system 'gsmc-constnt'", "did you mean gsmc-constant"]),
+    (["info", "nosuch"], ["unknown system 'nosuch'"]),
+    (["check", "{tmp}/no-refs"], ["reference folder", "no-refs", "--update"]),
+])
+def test_every_argument_is_checked_before_any_work(cli, tmp_path, args, words):
+    """In a fresh folder (no build/): the argument error comes at once, and nothing is built."""
+    args = [a.replace("{tmp}", str(tmp_path)) for a in args]
+    p = cli(*args, cwd=tmp_path)
+    assert p.returncode == 2, (p.stdout, p.stderr)
+    line, = p.stderr.strip().splitlines()
+    for word in words:
+        assert word in line, (word, line)
+    assert not (tmp_path / "build").exists(), "the FMUs were built before the argument was refused"
+    assert p.stdout == ""
+
+
+def test_the_first_run_in_a_fresh_folder_says_that_it_builds_the_fmus(cli, tmp_path):
+    p = cli("run", "--stop-time", "0.01", cwd=tmp_path, env={"ABS_COSIM_BUILD": str(tmp_path / "b")})
+    assert p.returncode == 0, p.stderr
+    first = p.stderr.splitlines()[0]
+    assert first.startswith(f"abs-cosim: building 6 FMU(s) into {tmp_path / 'b' / 'fmus'}") and "10-20 s" in first
+    assert all(f"built: {tmp_path / 'b' / 'fmus'}" in p.stderr for _ in range(1))
+    assert p.stdout.startswith("gsmc-constant: jacobi"), "the results stay on stdout"
+    again = cli("run", "--stop-time", "0.01", cwd=tmp_path, env={"ABS_COSIM_BUILD": str(tmp_path / "b")})
+    assert again.returncode == 0 and again.stderr == "", "nothing to build: nothing said"
+
+
+def test_build_into_a_folder_then_run_and_check_use_it(cli, tmp_path):
+    """``build -o out`` says how to use it; ``run --fmus out`` (or ABS_COSIM_BUILD=out) builds nothing
+    into ./build."""
+    out = tmp_path / "out"
+    p = cli("build", "-o", out, cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert f"abs-cosim run --fmus {out}" in p.stdout
+    for extra, env in ((["--fmus", out], None), ([], {"ABS_COSIM_BUILD": str(out)})):
+        q = cli("run", "--stop-time", "0.01", *extra, cwd=tmp_path, env=env)
+        assert q.returncode == 0 and q.stderr == "", q.stderr
+        assert not (tmp_path / "build").exists()
+
+
+def test_a_car_that_has_not_stopped_gets_no_stopping_distance(cli):
+    p = cli("run", "--stop-time", "0.5")
+    assert p.returncode == 0, p.stderr
+    assert not any(line.startswith("stopping") for line in p.stdout.splitlines()), p.stdout
+    assert "stopped by stop time" in p.stdout
+    assert re.search(r"the car has not stopped by t = 0\.500 s: \d+\.\d km/h, \d+\.\d{3} m braked so far", p.stdout)
+
+
+def test_a_huge_parameter_prints_a_short_metric(cli):
+    """A torque limit of 1e308 (allowed: its range is (0, inf)) used to print a 309-digit total variation."""
+    p = cli("run", "--param", "controller.brake_torque_max=1e308", "--stop-time", "0.5")
+    assert p.returncode == 0, p.stderr
+    assert max(len(token) for token in p.stdout.split()) < 40, p.stdout
+
+
+def test_debug_keeps_the_exit_code_of_a_usage_error(cli):
+    p = cli("--debug", "run", "--param", "plant.noise_power")
+    assert p.returncode == 2
+    assert "Traceback (most recent call last)" in p.stderr and p.stderr.strip().endswith("e.g. plant.v0=15")
+
+
+def test_a_mistyped_option_gets_the_sub_commands_usage_and_a_suggestion(cli):
+    p = cli("run", "--stop-tme", "1")
+    assert p.returncode == 2
+    assert p.stderr.startswith("usage: abs-cosim run ")
+    assert "unrecognized arguments: --stop-tme; did you mean --stop-time" in p.stderr
+    q = cli("valdate")
+    assert q.returncode == 2 and "did you mean validate" in q.stderr
+
+
+def test_validate_prints_each_files_problems_under_its_header(cli, fmus, tmp_path):
+    broken = broken_system(tmp_path, "a", *WIRING["no-variable"])
+    p = cli("validate", broken, fmus["AbsRig"])
+    lines = p.stdout.splitlines()
+    assert lines[0].endswith(f"problem(s): {broken}") and lines[1].startswith("  ")
+    assert lines[2] == f"ok: {fmus['AbsRig']}"
+
+
+def hidden(module: str, *args: str) -> list[str]:
+    """The CLI in an interpreter where ``module`` cannot be imported (as if it were not installed)."""
+    code = (f"import sys; sys.modules[{module!r}] = None; from cosim.cli import main; "
+            f"sys.exit(main({list(args)!r}))")
+    return ["-c", code]
+
+
+def test_validate_says_when_fmutool_did_not_run(cli, fmus):
+    p = cli.python(*hidden("fmu_manipulation_toolbox", "validate", str(fmus["AbsRig"])))
+    assert p.returncode == 0, p.stderr
+    assert "note: fmutool's check did not run" in p.stdout and "abs-cosim[test]" in p.stdout
+    assert "note:" not in cli("validate", fmus["AbsRig"]).stdout
+
+
+def test_engine_libcosim_names_the_test_extra(cli):
+    p = cli.python(*hidden("libcosimpy", "validate", "--engine", "libcosim", "gsmc-constant"))
+    assert p.returncode == 2 and "pip install 'abs-cosim[test]'" in p.stderr, p.stderr
+    assert "abs-cosim[test]" in " ".join(cli("validate", "--help").stdout.split())
+
+
+def test_report_writes_its_markdown_inside_the_output_folder(cli, tmp_path):
+    """``report -o rep`` puts REPORT.md in rep/ (shown without minutes of simulation: a folder in the
+    way is refused before any work, naming the path the report would write)."""
+    (tmp_path / "rep" / "REPORT.md").mkdir(parents=True)
+    p = cli("report", "-o", tmp_path / "rep", "--quick")
+    assert p.returncode == 2
+    assert f"cannot write the Markdown report {tmp_path / 'rep' / 'REPORT.md'}: it is a folder" in p.stderr

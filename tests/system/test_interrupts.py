@@ -12,8 +12,9 @@ to (no random delays):
 * **while stepping**: stderr is a terminal (a pty), so the run draws its progress bar; the signal is
   sent once the bar shows 10 % (``run --v0 300``: ~6900 steps, the bar moves every 2 % of the stop
   time), i.e. between two steps of a run that has hundreds of steps to go;
-* **while the FMUs are unpacked**: the signal is sent as soon as the first ``abs-cosim-*`` unpack
-  folder appears in the run's own TMPDIR (FMUs are unpacked there, one per component, before t_0).
+* **while the FMUs are unpacked**: the signal is sent as soon as the plant's unpack folder
+  (``abs-cosim-plant-*``) appears in the run's own TMPDIR (FMUs are unpacked there, one per
+  component, before t_0).
 
 Expected: exit 128 + signal, no traceback, the previous output byte for byte, nothing left in
 TMPDIR; while stepping, the rows so far are the first rows of the full run (the run is
@@ -109,7 +110,7 @@ def test_a_signal_while_the_fmus_are_unpacked_leaves_nothing(cli, reference, tmp
     before = digest(out)
     p = cli.popen(*RUN, "-o", out)
     started = time.perf_counter()
-    while not any(name.startswith("abs-cosim-") for name in os.listdir(p.tmpdir)):
+    while not cli.temporaries(p.tmpdir, "abs-cosim-plant-*"):        # the plant's FMU being unpacked
         assert p.poll() is None, p.communicate()
         assert time.perf_counter() - started < 120, "no FMU was unpacked"
         time.sleep(0.001)
@@ -129,3 +130,33 @@ def test_the_same_run_uninterrupted_writes_the_reference(cli, reference, tmp_pat
     p = cli(*RUN, "-o", out)
     assert p.returncode == 0, p.stderr
     assert out.read_text() == reference
+
+
+def test_a_signal_while_the_command_line_starts_ends_it_quietly(cli):
+    """A SIGINT after the command line's module is imported but before main() handles signals (the
+    window of its imports): recorded by the handler the module installs first, then main() ends with
+    130 and one line. Before: Python's default handler raised a KeyboardInterrupt traceback there."""
+    code = ("import os, signal, sys; sys.argv[0] = 'abs-cosim'; import cosim.cli; "
+            "os.kill(os.getpid(), signal.SIGINT); sys.exit(cosim.cli.main(['--version']))")
+    p = cli.python("-c", code)
+    assert p.returncode == 130, (p.stdout, p.stderr)
+    assert p.stderr == "abs-cosim: interrupted\n"
+    assert p.stdout == "", "stopped before the command ran"
+
+
+def test_sigterm_during_report_exits_143_and_leaves_nothing_in_tmpdir(cli, fmus, tmp_path):
+    """The report runs on a local Dask cluster: its scratch space and the workers' unpacked FMUs live in
+    the command's own temporary folder (cosim.files.temporary_files_in), which goes however the
+    command ends. Before: 7 entries left in TMPDIR and exit 130. The signal is sent once the workers'
+    scratch space exists (the cluster is up)."""
+    p = cli.popen("report", "-o", tmp_path / "rep", "--quick", "--seeds", "2", "--jobs", "1")
+    started = time.perf_counter()
+    while not cli.temporaries(p.tmpdir, "dask-scratch-space"):
+        assert p.poll() is None, p.communicate()
+        assert time.perf_counter() - started < 300, "the report's cluster did not start"
+        time.sleep(0.01)
+    p.send_signal(signal.SIGTERM)
+    stdout, stderr = p.communicate(timeout=120)
+    assert p.returncode == 143, (stdout, stderr)
+    assert "Traceback" not in stderr
+    cli.assert_empty(p.tmpdir)

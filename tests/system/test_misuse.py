@@ -34,7 +34,7 @@ def one_error_line(p, *words):
 # -- options --------------------------------------------------------------------------------------
 @pytest.mark.parametrize("args, words", [
     (("run", "--stop-time", "0.0015"), ("stop time 0.0015", "whole number of communication steps")),
-    (("run", "--stop-time", "nan"), ("stop time nan", "greater than start time")),
+    (("run", "--stop-time", "nan"), ("--stop-time nan", "finite number > 0 s")),
     (("run", "--param", "plant.brake_torque=3"), ("plant.brake_torque", "connected input")),
     (("run", "--param", "plant.Mg=1e300"), ("Mg = ", "out of range", "1000")),
     (("run", "--param", "plant.r1=5e-324"), ("r1 = ", "out of range")),
