@@ -21,15 +21,17 @@ RUN = ["run", "pid-constant", "--stop-time", "0.3", "--param", "plant.noise_powe
 
 
 def _env() -> dict[str, str]:
-    """The caller's environment without anything that would point Python at the checkout."""
-    return {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME", "VIRTUAL_ENV")}
+    """The caller's environment without anything that would point Python at the checkout (nor
+    PYTHONDONTWRITEBYTECODE, which makes setuptools warn that it does not byte-compile)."""
+    drop = ("PYTHONPATH", "PYTHONHOME", "VIRTUAL_ENV", "PYTHONDONTWRITEBYTECODE")
+    return {k: v for k, v in os.environ.items() if k not in drop}
 
 
-def _run(cmd, cwd, timeout=900):
+def _run(cmd, cwd, timeout=900, both=False):
     proc = subprocess.run([str(c) for c in cmd], cwd=cwd, env=_env(), capture_output=True, text=True,
                           timeout=timeout)
     assert proc.returncode == 0, f"{cmd} failed ({proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
-    return proc.stdout
+    return proc.stdout + proc.stderr if both else proc.stdout
 
 
 @pytest.fixture(scope="module")
@@ -37,10 +39,25 @@ def dist(tmp_path_factory):
     out = tmp_path_factory.mktemp("dist")
     # no --sdist/--wheel: the wheel is built from the sdist in a temporary folder, which proves the sdist
     # complete and keeps stale files of the checkout's build/ out of the wheel
-    _run([sys.executable, "-m", "build", "--outdir", out, ROOT], cwd=ROOT)
+    log = _run([sys.executable, "-m", "build", "--outdir", out, ROOT], cwd=ROOT, both=True)
     wheels, sdists = sorted(out.glob("*.whl")), sorted(out.glob("*.tar.gz"))
     assert len(wheels) == 1 and len(sdists) == 1, sorted(p.name for p in out.iterdir())
-    return wheels[0], sdists[0]
+    return wheels[0], sdists[0], log
+
+
+def test_the_build_prints_no_warning(dist):
+    """setuptools used to warn that project.license as a table is deprecated (no builds after
+    2027-02-18) and that cosim.fmu_sources.loader was missing from the packages."""
+    warnings = [line for line in dist[2].splitlines() if "warning" in line.lower() or "deprecat" in line.lower()]
+    assert warnings == []
+
+
+def test_the_wheel_carries_the_license_as_its_metadata_says(dist):
+    wheel = zipfile.ZipFile(dist[0])
+    assert "abs_cosim-0.1.0.dist-info/licenses/LICENSE" in wheel.namelist()
+    metadata = wheel.read("abs_cosim-0.1.0.dist-info/METADATA").decode()
+    assert "License-Expression: MIT" in metadata.splitlines()
+    assert wheel.read("abs_cosim-0.1.0.dist-info/licenses/LICENSE") == (ROOT / "LICENSE").read_bytes()
 
 
 @pytest.fixture(scope="module")
@@ -53,10 +70,11 @@ def installed(dist, tmp_path_factory):
 
 
 def test_wheel_and_sdist_carry_the_fmu_sources_and_the_ssp_templates(dist):
-    wheel, sdist = dist
+    wheel, sdist, _ = dist
     names = zipfile.ZipFile(wheel).namelist()
     assert "cosim/fmu_sources/abs_cosim_fmi.py" in names and "cosim/fmu_sources/AbsRig.py" in names
-    assert "cosim/fmu_sources/loader/abs_cosim_loader.c" in names, "the FMUs' loader source"
+    loader = sorted(p.name for p in (ROOT / "fmus" / "loader").iterdir() if p.is_file())
+    assert [n for n in loader if f"cosim/fmu_sources/loader/{n}" not in names] == [], "the loader's whole folder"
     assert "cosim/ssp_templates/gsmc-constant/SystemStructure.ssd" in names
     assert "cosim/ssp_templates/gsmc-constant/resources/controller.ssv" in names
     assert "cosim/engines/core_loop.py" in names and "cosim/report/__init__.py" in names
