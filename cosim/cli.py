@@ -145,7 +145,9 @@ def cmd_run(args) -> int:
     from cosim.run import simulate
 
     opts = _run_options(args)
-    with selection.prepare(args, selection.selected(args)) as system:
+    name = selection.selected(args)
+    selection.check_times(args, name)
+    with selection.prepare(args, name) as system:
         params = parse_params(args.param, list(system.components))
         if args.v0 is not None:
             params.setdefault("plant", {})["v0"] = args.v0 / 3.6
@@ -154,17 +156,14 @@ def cmd_run(args) -> int:
         descriptions = system_info.model_descriptions(system)
         units, recorded = system_info.units(descriptions), system_info.outputs(descriptions)
         signals = select_signals(opts["signals"], recorded) if opts["signals"] else None
-        try:
-            k = rows_per_output(args.output_interval, args.step or system.step) if args.output_interval else 1
-        except ValueError as error:
-            raise UsageError(str(error)) from None
+        k = rows_per_output(args.output_interval, args.step or system.step) if args.output_interval else 1
         keep = {"signals": signals, "every": k, "units": units}
         progress = Progress(system.name)
         try:
             result = simulate(system, args.algorithm, params, stop_time=args.stop_time, step=args.step,
                               progress=progress)
         except (ConfigurationError, KeyError, ValueError) as error:
-            raise UsageError(_stop_time_words(str(error).strip("'\""), args)) from None
+            raise UsageError(str(error).strip("'\"")) from None
         except Interrupted as stop:
             progress.done()
             return _interrupted_run(stop, opts["out"], keep)
@@ -182,13 +181,6 @@ def cmd_run(args) -> int:
         return 2 if len(result.data) == 0 else 1     # none: a parameter or value the FMUs refused
     results.summary(system, result, args.algorithm, units, signals)
     return 0
-
-
-def _stop_time_words(message: str, args) -> str:
-    """The master's word for a bad stop time, said in the option's name when the option gave it."""
-    if args.stop_time is not None and message.startswith(f"stop time {args.stop_time!r}"):
-        return "--stop-time: " + message
-    return message
 
 
 def _interrupted_run(stop, out: Path | None, keep: dict) -> int:

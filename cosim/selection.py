@@ -104,3 +104,30 @@ def prepare_fmus(path: str | None) -> Path:
         build_if_needed(FMU_DIR)
         folder = FMU_DIR
     return folder
+
+
+def check_times(args, name: str | None) -> None:
+    """``--stop-time``, ``--step`` and ``--output-interval`` against the system's SSD (its start time and
+    step), before any work: read from the SSD alone, so a named system needs no FMU for it."""
+    from .master import time_grid_problem
+    from .paths import SSP_SOURCES
+    from .results import rows_per_output
+    from .ssp import SspError, experiment
+
+    stop_time, step, interval = (getattr(args, a, None) for a in ("stop_time", "step", "output_interval"))
+    if stop_time is None and step is None and interval is None:
+        return
+    try:
+        start, own_stop, own_step = experiment(SSP_SOURCES / name if name else args.system)
+    except SspError as error:
+        raise UsageError(str(error)) from None
+    step = step or own_step
+    if stop_time is not None or getattr(args, "step", None) is not None:
+        problem = time_grid_problem(start, own_stop if stop_time is None else stop_time, step)
+        if problem:
+            raise UsageError(f"{'--stop-time' if stop_time is not None else '--step'}: {problem}")
+    if interval is not None:
+        try:
+            rows_per_output(interval, step)
+        except ValueError as error:
+            raise UsageError(str(error)) from None

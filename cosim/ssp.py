@@ -295,7 +295,7 @@ def _parameter_value(p: ET.Element, where: str) -> Any:
     raise SspError(f"{where}: parameter {p.get('name')!r} has no supported value type")
 
 
-def _float(text: str | None, where: Path, attribute: str) -> float:
+def _float(text: str | None, where: Path | str, attribute: str) -> float:
     try:
         return float(text)
     except (TypeError, ValueError):
@@ -412,17 +412,26 @@ def _read_system(path: Path, folder: Path, fmu_dir: Path | None, tmp: str | None
             raise SspError(f"connection {c.get('startConnector')} -> {c.get('endConnector')}: connections to "
                            f"the system's own connectors are not supported (flat systems only)")
         connections.append(Connection(start, c.get("startConnector"), end, c.get("endConnector")))
+    start_time, stop_time, step = _times(root, ssd)
+    return SystemDescription(_system_name(root.get("name")), components, connections, parameters, step, start_time,
+                             stop_time, folder, tmp, path if archive else None, sources)
+
+
+def _times(root: ET.Element, ssd: Path | str) -> tuple[float, float, float]:
+    """(start time, stop time, communication step) of an SSD's root element (module docstring: the
+    OSP step, which OMSimulator's must equal)."""
+    system = root.find("ssd:System", NS)
     step = scenario.STEP
     experiment = root.find("ssd:DefaultExperiment", NS)
     start_time, stop_time = 0.0, scenario.STOP_TIME
     if experiment is not None:
-        start_time = float(experiment.get("startTime", 0.0))
-        stop_time = float(experiment.get("stopTime", scenario.STOP_TIME))
+        start_time = _float(experiment.get("startTime", "0.0"), ssd, "startTime")
+        stop_time = _float(experiment.get("stopTime", repr(scenario.STOP_TIME)), ssd, "stopTime")
         node = experiment.find("ssd:Annotations/ssc:Annotation/osp:Algorithm/osp:FixedStepAlgorithm", NS)
         if node is not None:
             step = _float(node.get("baseStepSize"), ssd, "baseStepSize")
-    oms = system.find("ssd:Annotations/ssc:Annotation/oms:Annotations/oms:SimulationInformation/"
-                      "oms:FixedStepMaster", NS)
+    oms = None if system is None else system.find(
+        "ssd:Annotations/ssc:Annotation/oms:Annotations/oms:SimulationInformation/oms:FixedStepMaster", NS)
     if oms is not None and oms.get("stepSize") is not None:
         oms_step = _float(oms.get("stepSize"), ssd, "stepSize")
         if oms_step != step:
@@ -430,8 +439,22 @@ def _read_system(path: Path, folder: Path, fmu_dir: Path | None, tmp: str | None
                            f"every engine must run the same communication step")
     if not (math.isfinite(step) and step > 0):
         raise SspError(f"{ssd}: step = {step!r} is not allowed: the communication step must be > 0 s")
-    return SystemDescription(_system_name(root.get("name")), components, connections, parameters, step, start_time,
-                             stop_time, folder, tmp, path if archive else None, sources)
+    return start_time, stop_time, step
+
+
+def experiment(path: str | Path) -> tuple[float, float, float]:
+    """(start, stop, step) of the system at ``path`` (an .ssp, an SSP folder or its SSD), read from the
+    SSD alone: nothing is unpacked and no FMU is needed (the command line checks --stop-time with it
+    before any work)."""
+    path = Path(path)
+    try:
+        if path.is_file() and path.suffix == ".ssp":
+            text = archives.read_member(path, "SystemStructure.ssd", archives.SSP_LIMITS)
+            return _times(ET.fromstring(text), f"{path}:SystemStructure.ssd")
+        ssd = path if path.suffix == ".ssd" else path / "SystemStructure.ssd"
+        return _times(ET.parse(ssd).getroot(), ssd)
+    except (OSError, ET.ParseError, archives.ArchiveError) as error:
+        raise SspError(f"{path}: cannot read its SystemStructure.ssd ({error})") from None
 
 
 def _component_fmu(path: Path, folder: Path, name: str, source: str | None, fmu_dir: Path | None,

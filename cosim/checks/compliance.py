@@ -80,16 +80,21 @@ def parse_fmutool_output(output: str, returncode: int) -> list[str]:
 
 def fmutool_check(fmu_path: str | Path, timeout: float = 120.0) -> list[str]:
     """Problems ``fmutool -input <fmu> -check`` (fmu-manipulation-toolbox) reports; [] = compliant."""
+    from ..children import child_env, run_child
+    from ..files import temporary_folder
+
     path = Path(fmu_path)
     if not path.is_file():
         return [f"{path}: no such FMU"]
-    try:
-        proc = subprocess.run(_fmutool_command() + ["-input", str(path), "-check"],
-                              capture_output=True, text=True, timeout=timeout)
-    except subprocess.TimeoutExpired:
-        return [f"fmutool -check did not finish within {timeout:g} s"]
-    except OSError as error:
-        return [f"cannot run fmutool: {error}"]
+    # fmutool unpacks the FMU into its TMPDIR: a folder of ours, removed even when the timeout kills it
+    with temporary_folder("fmutool") as folder:
+        try:
+            proc = run_child(_fmutool_command() + ["-input", str(path), "-check"], env=child_env(folder),
+                             timeout=timeout)
+        except subprocess.TimeoutExpired:
+            return [f"fmutool -check did not finish within {timeout:g} s"]
+        except OSError as error:
+            return [f"cannot run fmutool: {error}"]
     return parse_fmutool_output(proc.stdout + "\n" + proc.stderr, proc.returncode)
 
 

@@ -18,44 +18,9 @@ from pathlib import Path
 import pytest
 
 from cosim import archives
+from cosim.checks.variants import BAD_FMUS, edit, fmu as fmu_variant, pack as packed_folder, unpack as unpacked
 
 SSD = "SystemStructure.ssd"
-
-
-def unpacked(ssp: Path, folder: Path) -> Path:
-    with zipfile.ZipFile(ssp) as zf:
-        zf.extractall(folder)
-    return folder
-
-
-def packed_folder(folder: Path, out: Path) -> Path:
-    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zf:
-        for path in sorted(folder.rglob("*")):
-            if path.is_file():
-                zf.write(path, path.relative_to(folder).as_posix())
-    return out
-
-
-def edit(path: Path, old: str, new: str) -> None:
-    text = path.read_text()
-    assert old in text, old
-    path.write_text(text.replace(old, new, 1))
-
-
-def fmu_variant(fmu: Path, out: Path, extra: dict | None = None, replace: dict | None = None) -> Path:
-    """A copy of ``fmu`` with members added (``extra``: name -> bytes or a size of zeros) or replaced."""
-    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as dst:
-        for info in src.infolist():
-            data = (replace or {}).get(info.filename, src.read(info))
-            dst.writestr(info.filename, data)
-        for name, data in (extra or {}).items():
-            if isinstance(data, int):           # a zip bomb: zeros, deflated ~1000:1
-                with dst.open(name, "w", force_zip64=True) as f:
-                    for _ in range(data // 2**20):
-                        f.write(bytes(2**20))
-            else:
-                dst.writestr(name, data)
-    return out
 
 
 @pytest.fixture
@@ -108,25 +73,13 @@ def test_an_archive_member_missing_comes_only_from_the_folder_the_user_names(cli
     assert p.returncode == 0, p.stderr
 
 
-BOMB = 300 * 2**20
-
-
-@pytest.mark.parametrize("kind", ["bomb", "climbing member", "absolute member", "empty model description",
-                                  "model description not XML"])
+@pytest.mark.parametrize("kind", list(BAD_FMUS))
 def test_a_bad_fmu_inside_an_ssp_is_refused_by_run_and_validate(cli, fmus, system, tmp_path, kind):
-    fmu = system / "resources" / "AbsRig.fmu"
-    variant = {"bomb": {"extra": {"resources/zeros.bin": BOMB}},
-               "climbing member": {"extra": {"../../evil.txt": b"x"}},
-               "absolute member": {"extra": {"/tmp/evil.txt": b"x"}},
-               "empty model description": {"replace": {"modelDescription.xml": b""}},
-               "model description not XML": {"replace": {"modelDescription.xml": b"<fmiModelDescription"}}}[kind]
+    variant, words = BAD_FMUS[kind]
     fmu_variant(fmus["AbsRig"], tmp_path / "AbsRig.fmu", **variant)
-    shutil.copy(tmp_path / "AbsRig.fmu", fmu)
+    shutil.copy(tmp_path / "AbsRig.fmu", system / "resources" / "AbsRig.fmu")
     ssp = packed_folder(system, tmp_path / "bad-fmu.ssp")
     assert ssp.stat().st_size < 20 * 2**20
-    words = {"bomb": ("zip bomb", "zeros.bin"), "climbing member": ("climbs out", "evil.txt"),
-             "absolute member": ("absolute path",), "empty model description": ("modelDescription.xml is empty",),
-             "model description not XML": ("not well-formed XML",)}[kind]
     refused(cli, ssp, f"{ssp}:resources/AbsRig.fmu", "not a valid FMU", *words)
     v = cli("validate", tmp_path / "AbsRig.fmu")            # the FMU alone as well
     assert v.returncode >= 1 and all(w in v.stdout for w in words), v.stdout
@@ -175,3 +128,31 @@ def test_a_start_time_of_5_is_valid_and_runs(cli, system, tmp_path):
     assert cli("validate", ssp).returncode == 0
     p = cli("run", ssp)
     assert p.returncode == 0, p.stderr
+
+
+def test_validate_stopped_while_fmutool_holds_its_unpacked_copy_leaves_nothing(cli, fmus):
+    """fmutool unpacks the FMU into its TMPDIR: now a folder of the command's own (cosim/children.py,
+    cosim/files.py), so a stop while fmutool runs (its timeout, or a signal as here, sent once its
+    unpacked copy exists) leaves nothing. Before: the copy stayed in TMPDIR (200 MB for a 200 MB
+    model description)."""
+    import signal
+    import time
+
+    p = cli.popen("validate", fmus["AbsRig"])
+    started = time.perf_counter()
+    while not cli.temporaries(p.tmpdir, "abs-cosim-fmutool-*/tmp*"):
+        assert p.poll() is None, p.communicate()
+        assert time.perf_counter() - started < 300, "fmutool never unpacked the FMU"
+        time.sleep(0.005)
+    p.send_signal(signal.SIGTERM)
+    _, stderr = p.communicate(timeout=60)
+    assert p.returncode == 143, stderr
+    cli.assert_empty(p.tmpdir)
+
+
+def test_fmutools_timeout_is_a_problem_and_leaves_nothing(cli, fmus):
+    code = ("from cosim.checks.compliance import fmutool_check; "
+            f"print(fmutool_check({str(fmus['AbsRig'])!r}, timeout=0.5))")
+    p = cli.python("-c", code)
+    assert p.returncode == 0, p.stderr
+    assert "fmutool -check did not finish within 0.5 s" in p.stdout

@@ -13,6 +13,10 @@ from pathlib import Path
 
 import pytest
 
+from cosim.checks.variants import edit as change_text
+from cosim.checks.variants import unpack
+from cosim.checks.variants import pack as repack
+
 ROOT = Path(__file__).resolve().parents[2]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT), "OPENBLAS_NUM_THREADS": "1"}
 
@@ -84,20 +88,12 @@ def test_a_closed_pipe_ends_the_output_quietly(gsmc, tmp_path):
 
 # -- broken systems: run and validate refuse the same things --------------------------------------
 def variant(packed: Path, folder: Path, change) -> Path:
-    folder.mkdir()
-    with zipfile.ZipFile(packed) as zf:
-        zf.extractall(folder)
-    change(folder)
+    change(unpack(packed, folder))
     return folder
 
 
 def edit(name, old, new):
-    def change(folder):
-        path = folder / name
-        text = path.read_text()
-        assert old in text, old
-        path.write_text(text.replace(old, new, 1))
-    return change
+    return lambda folder: change_text(folder / name, old, new)
 
 
 SSD = "SystemStructure.ssd"
@@ -130,14 +126,6 @@ def test_a_broken_fmu_is_named_as_the_archive_member(cli, gsmc, tmp_path):
     assert p.returncode == 2, p.stderr
     one_error_line(p, f"plant: {ssp}:resources/AbsRig.fmu is not a valid FMU")
     assert "abs-cosim-ssp-" not in p.stderr
-
-
-def repack(folder: Path, out: Path) -> Path:
-    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zf:
-        for path in sorted(folder.rglob("*")):
-            if path.is_file():
-                zf.write(path, path.relative_to(folder).as_posix())
-    return out
 
 
 @pytest.mark.parametrize("case", list(BROKEN))
