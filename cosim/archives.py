@@ -163,7 +163,7 @@ def check_fmu(path: str | os.PathLike) -> None:
 
     data = read_member(path, "modelDescription.xml", FMU_LIMITS)
     if not data.strip():
-        raise ArchiveError(path, f"modelDescription.xml is empty")
+        raise ArchiveError(path, "modelDescription.xml is empty")
     try:
         root = ET.fromstring(data)
     except ET.ParseError as error:

@@ -270,7 +270,8 @@ def cmd_plot_friction(args) -> int:
     if args.road not in ROAD_CONDITIONS:
         raise UsageError(f"--road {args.road!r} is not known; choose one of {', '.join(ROAD_CONDITIONS)}")
     out = _plot_path(args.output, "plot")
-    rows = []
+    assert out is not None               # -o has a default
+    rows: list = []
     write_atomically(out, lambda tmp: rows.extend(plot_friction(tmp, road=args.road)))
     print(format_peak_table(rows))
     print(f"wrote {out}")
@@ -338,7 +339,7 @@ class _Parser(argparse.ArgumentParser):
 
     commands: dict[str, argparse.ArgumentParser] = {}
 
-    def parse_args(self, args=None, namespace=None):  # type: ignore[override]
+    def parse_args(self, args=None, namespace=None):
         parsed, extras = self.parse_known_args(args, namespace)
         if extras:
             sub = self.commands.get(getattr(parsed, "command", None) or "", self)
@@ -346,7 +347,7 @@ class _Parser(argparse.ArgumentParser):
             sub.error(f"unrecognized arguments: {' '.join(extras)}{next((h for h in hints if h), '')}")
         return parsed
 
-    def error(self, message: str):  # type: ignore[override]
+    def error(self, message: str):
         if "invalid choice: " in message and self.commands:
             word = message.split("invalid choice: ", 1)[1].split("'")[1]
             message += close_matches(word, self.commands)
@@ -493,9 +494,10 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as error:  # one line for the user; the traceback as well with --debug
         from cosim.interrupts import received
 
-        if received() is not None:       # an interrupt that C code (an import) turned into another error
+        signum = received()
+        if signum is not None:           # an interrupt that C code (an import) turned into another error
             print("abs-cosim: interrupted", file=sys.stderr)
-            return 128 + received()
+            return 128 + signum
         if getattr(args, "debug", False):
             import traceback
 
@@ -512,9 +514,10 @@ def _run_command(args) -> int:
 
     with temporary_folder("command") as scratch, temporary_files_in(scratch):
         code = args.func(args)
-    if swallowed() is not None:     # a signal Python ignored where it landed: still an interrupt
+    signum = swallowed()
+    if signum is not None:          # a signal Python ignored where it landed: still an interrupt
         print("abs-cosim: interrupted", file=sys.stderr)
-        return 128 + swallowed()
+        return 128 + signum
     return code
 
 

@@ -146,7 +146,7 @@ def export_system(system_path_or_description: str | os.PathLike | SystemDescript
     """
     if isinstance(system_path_or_description, SystemDescription):
         return _export(system_path_or_description, out_path, signals, step, stop_time)
-    with read_system(system_path_or_description) as system:
+    with read_system(Path(system_path_or_description)) as system:
         return _export(system, out_path, signals, step, stop_time)
 
 
@@ -237,7 +237,7 @@ class _Container:
             self.identity.append(f"{out}<-{ref}")
 
     def units(self) -> list:
-        units = {}
+        units: dict = {}
         for name, md in self.mds.items():
             self.identity.append(f"{name}:{md.guid}")
             for u in md.unitDefinitions:

@@ -52,6 +52,7 @@ from .. import registry
 from .. import scenario as _scenario
 from ..master import write_csv
 from ..paths import FMU_DIR, SSP_SOURCES
+from ..results import names
 from .compare import common_rows, first_beyond, signal_differences
 from .crosscheck_cases import CONTROLLER_INPUTS, STEP, Case, CrossCheckError, cases
 from .crosscheck_files import (case_json, index_text, read_csv, read_opt, readme, stored_cases, tolerances,
@@ -129,8 +130,10 @@ def produce(case: Case, fmu_dir: Path = FMU_DIR, ssp_dir: Path | None = None,
         return _select(data, case.outputs), None
     if inputs is None and (case.input_function is not None or case.source_system is not None):
         if case.input_function is not None:
+            assert case.input_name is not None and case.stop_time is not None, case.name
             inputs = _sampled_input(case.input_function, case.input_name, case.stop_time, STEP)
         else:
+            assert case.source_system is not None
             loops = closed_loops if closed_loops is not None else {}
             if case.source_system not in loops:
                 loops[case.source_system] = run_system(case.source_system, fmu_dir, ssp_dir)
@@ -294,8 +297,8 @@ def _band_outliers(result: np.ndarray, reference: np.ndarray, n: int) -> tuple[f
         return None, ""
     t, t_ref = np.asarray(result["time"], float)[:n], np.asarray(reference["time"], float)[:n]
     outliers, worst = 0.0, ""
-    for name in reference.dtype.names[1:]:
-        if name not in result.dtype.names:
+    for name in names(reference)[1:]:
+        if name not in names(result):
             continue
         y = np.asarray(result[name], float)[:n].copy()
         y_ref = np.asarray(reference[name], float)[:n].copy()
@@ -315,8 +318,8 @@ def compare(result: np.ndarray, reference: np.ndarray, rel_tol: float, step: flo
     n = common_rows(result, reference)
     problems = _grid_problems(t, t_ref, step)
     reports: list[SignalReport] = []
-    errors = signal_differences(result, reference, reference.dtype.names[1:])
-    for name in reference.dtype.names[1:]:
+    errors = signal_differences(result, reference, names(reference)[1:])
+    for name in names(reference)[1:]:
         if name not in errors:
             problems.append(f"{name}: not in the results")
             continue
@@ -346,7 +349,7 @@ def check_case(case: Case, folder: Path, fmu_dir: Path = FMU_DIR, ssp_dir: Path 
     step, stop = opts["StepSize"], opts["StopTime"]
     if abs(step - STEP) > 1e-15 or opts["StartTime"] != 0.0:
         raise CrossCheckError(f"{where}: StartTime {opts['StartTime']!r}, StepSize {step!r}: expected 0 and {STEP!r}")
-    missing = [s for s in case.outputs if s not in reference.dtype.names]
+    missing = [s for s in case.outputs if s not in names(reference)]
     if missing:
         return CaseReport(case, [f"the reference lacks {', '.join(missing)}: regenerate it"])
     has_inputs = case.kind == "fmu" and (where / f"{case.model}_in.csv").exists()
@@ -358,7 +361,7 @@ def check_case(case: Case, folder: Path, fmu_dir: Path = FMU_DIR, ssp_dir: Path 
     except Exception as error:     # the FMU failed: a mismatch, not a usage error
         return CaseReport(case, [f"simulation failed: {error}"], seconds=time.perf_counter() - started,
                           error=True, reference=reference)
-    booleans = [n for n in result.dtype.names if result.dtype[n] == np.bool_]
+    booleans = [n for n in names(result) if result.dtype[n] == np.bool_]
     problems, signals, outliers = compare(result, reference, opts["RelTol"], step, booleans,
                                           tolerances=tolerances(where))
     return CaseReport(case, problems, signals, len(result), outliers, time.perf_counter() - started,

@@ -83,7 +83,7 @@ def rel_tol(case: "Case") -> float:
     if reference in SYSTEM_REL_TOL:
         return SYSTEM_REL_TOL[reference]
     if reference == "velocity":
-        return VELOCITY_REL_TOL.get(controller, DEFAULT_SYSTEM_REL_TOL)
+        return VELOCITY_REL_TOL.get(str(controller), DEFAULT_SYSTEM_REL_TOL)
     return DEFAULT_SYSTEM_REL_TOL
 
 

@@ -252,6 +252,7 @@ def misuse(r: Runner, packed: Path) -> list[tuple]:
                      f"{p.stderr.strip().splitlines()[-1][:110] if p.stderr.strip() else '(nothing)'}", ok))
     q = subprocess.Popen([sys.executable, "-m", "cosim.cli", "run"], cwd=ROOT, env=r.env, stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True)
+    assert q.stdout is not None and q.stderr is not None
     q.stdout.readline()
     q.stdout.close()
     err = q.stderr.read()
@@ -317,7 +318,10 @@ def archives(r: Runner, packed: Path) -> list[tuple]:
 
 def fuzz(examples: int) -> list[tuple]:
     source = (ROOT / "tests" / "fmu" / "test_fuzz.py").read_text()
-    child = re.search(r"CHILD = r'''(.*?)'''", source, re.S).group(1)
+    found = re.search(r"CHILD = r'''(.*?)'''", source, re.S)
+    if found is None:
+        return [("fuzz", "hypothesis over every FMU", 0, "tests/fmu/test_fuzz.py has no CHILD script", False)]
+    child = found.group(1)
     with tempfile.TemporaryDirectory() as tmp:
         script = Path(tmp) / "fuzz.py"
         script.write_text(child)

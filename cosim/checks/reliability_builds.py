@@ -90,7 +90,7 @@ POINTS = {
 
 def interrupted(r, fmus: Path) -> list[tuple]:
     """SIGINT and SIGTERM at each of :data:`POINTS`; then a plain build completes what is missing."""
-    rows = []
+    rows: list[tuple] = []
     for point, seen in POINTS.items():
         results = []
         for signum in (signal.SIGINT, signal.SIGTERM):
