@@ -380,9 +380,12 @@ def markdown(rows: list[tuple], tries: int, examples: int, seconds: float, round
         f"--tries {tries} --fuzz {examples} --builds {rounds}` from a checkout (every number below comes from that run; "
         f"this one took {seconds:.0f} s on {os.cpu_count()} CPU(s), Python {sys.version.split()[0]}). Each CLI case is a "
         "fresh interpreter with its own TMPDIR, checked to be empty afterwards. The interrupts are sent "
-        "once the CLI handles signals (read from /proc/<pid>/status): during the interpreter's own "
-        "start-up before that (some 30-60 ms) a signal ends it the default way (exit -2 or -15), before "
-        "anything is loaded or written.",
+        "once the CLI handles signals (read from /proc/<pid>/status). The CLI's first statement records "
+        "SIGINT/SIGTERM until its handlers are in place, so a signal while its modules are imported ends "
+        "it with 130/143 and one line (a case below). What cannot be covered: the interpreter's own "
+        "start-up before any of our code runs (some 50-100 ms: `site` and the import machinery), where "
+        "a signal ends Python the default way (a traceback and exit -2 for SIGINT, exit -15 for "
+        "SIGTERM; a shell shows 130/143), before anything is loaded or written.",
         "",
         "| family | case | tries | what happened | as expected |",
         "|---|---|---|---|---|",
