@@ -116,7 +116,7 @@ def command_line(r) -> list[tuple]:
         ok = p.returncode == 2 and (one_line(p) or args[0] == "--debug") and not (fresh / "build").exists()
         rows.append(("misuse", label, 1, f"exit {p.returncode} after {took:.1f} s, nothing built: "
                      f"{not (fresh / 'build').exists()}: {_last(p)}", ok))
-    p = r.cli("run", "--param", "controller.brake_torque_max=1e308", "--stop-time", "0.5")
+    p = r.cli("run", "--param", "controller.brake_torque_max=1e308")
     longest = max((len(t) for t in p.stdout.split()), default=0)
     rows.append(("misuse", "--param controller.brake_torque_max=1e308 (allowed: range (0, inf))", 1,
                  f"exit {p.returncode}, longest printed token {longest} characters", p.returncode == 0 and longest < 40))

@@ -353,7 +353,7 @@ def test_a_car_that_has_not_stopped_gets_no_stopping_distance(cli):
 
 def test_a_huge_parameter_prints_a_short_metric(cli):
     """A torque limit of 1e308 (allowed: its range is (0, inf)) used to print a 309-digit total variation."""
-    p = cli("run", "--param", "controller.brake_torque_max=1e308", "--stop-time", "0.5")
+    p = cli("run", "--param", "controller.brake_torque_max=1e308")
     assert p.returncode == 0, p.stderr
     assert max(len(token) for token in p.stdout.split()) < 40, p.stdout
 
