@@ -16,6 +16,7 @@ there fails the session: CI must never skip the host matrix silently.
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -100,6 +101,14 @@ def packed(fmus):
             for name in registry.SYSTEMS}
 
 
+def _default_sigint() -> None:
+    """In the child, before it runs: SIGINT handled the default way. A test session started in the
+    background of a non-interactive shell (``nohup ... &``, some CI runners) has SIGINT ignored, and
+    children inherit that: the CLI then rightly keeps ignoring it, and a test that sends SIGINT would
+    test nothing."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 class Cli:
     """``python -m cosim.cli ARGS`` from the checkout in a fresh interpreter.
 
@@ -125,7 +134,7 @@ class Cli:
         """``python ARGS`` under the same rules (e.g. ``-c`` code that calls :func:`cosim.cli.main`)."""
         tmpdir = self._tmpdir()
         p = subprocess.run([sys.executable, *map(str, args)], cwd=cwd, env=self._env(env, tmpdir),
-                           capture_output=True, text=True, timeout=timeout, input=input)
+                           capture_output=True, text=True, timeout=timeout, input=input, preexec_fn=_default_sigint)
         if not tmp_ok:
             self.assert_empty(tmpdir, p)
         return p
@@ -134,7 +143,8 @@ class Cli:
         """The call started, not waited for; ``proc.tmpdir`` is its TMPDIR (check it with
         :meth:`assert_empty` once it has ended)."""
         tmpdir = self._tmpdir()
-        kwargs = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, "text": True, **kwargs}
+        kwargs = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, "text": True,
+                  "preexec_fn": _default_sigint, **kwargs}
         proc = subprocess.Popen([sys.executable, "-m", "cosim.cli", *map(str, args)], cwd=cwd,
                                 env=self._env(env, tmpdir), **kwargs)
         proc.tmpdir = tmpdir

@@ -41,6 +41,12 @@ from pathlib import Path
 ROOT = Path.cwd()
 
 
+def _default_sigint() -> None:
+    """In a child: SIGINT handled the default way, even when this generator runs with SIGINT ignored
+    (started in the background of a non-interactive shell), so that the interrupt cases test the CLI."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 class Runner:
     """Fresh CLI interpreters with a private, checked TMPDIR."""
 
@@ -68,8 +74,8 @@ class Runner:
     def python(self, *args, env=None, timeout=300, cwd=None):
         """``python ARGS`` (e.g. ``-c`` code calling the CLI) with the private TMPDIR, checked afterwards."""
         self.calls += 1
-        p = subprocess.run([sys.executable, *map(str, args)], cwd=cwd or ROOT,
-                           env={**self.env, **(env or {})}, capture_output=True, text=True, timeout=timeout)
+        p = subprocess.run([sys.executable, *map(str, args)], cwd=cwd or ROOT, env={**self.env, **(env or {})},
+                           capture_output=True, text=True, timeout=timeout, preexec_fn=_default_sigint)
         self._leaked()
         return p
 
@@ -77,7 +83,7 @@ class Runner:
         self.calls += 1
         return subprocess.Popen([sys.executable, "-m", "cosim.cli", *map(str, args)], cwd=cwd or ROOT,
                                 env={**self.env, **(env or {})}, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                text=True)
+                                text=True, preexec_fn=_default_sigint)
 
     def left(self) -> list[str]:
         """What is in the private TMPDIR now (removed and counted as a leak if anything)."""
