@@ -37,6 +37,15 @@ def tier(item) -> str | None:
     return name if name in TIERS else None
 
 
+def pytest_configure(config):
+    """A session started in the background of a non-interactive shell (``nohup ... &``, some CI
+    runners) has SIGINT ignored, and every child it starts inherits that: the CLI then rightly keeps
+    ignoring it, and each test that sends a child SIGINT tests nothing and fails. A handler in this
+    process (unlike "ignored") is not inherited: children start with SIGINT at its default."""
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
         if tier(item):
@@ -101,14 +110,6 @@ def packed(fmus):
             for name in registry.SYSTEMS}
 
 
-def _default_sigint() -> None:
-    """In the child, before it runs: SIGINT handled the default way. A test session started in the
-    background of a non-interactive shell (``nohup ... &``, some CI runners) has SIGINT ignored, and
-    children inherit that: the CLI then rightly keeps ignoring it, and a test that sends SIGINT would
-    test nothing."""
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-
 class Cli:
     """``python -m cosim.cli ARGS`` from the checkout in a fresh interpreter.
 
@@ -134,7 +135,7 @@ class Cli:
         """``python ARGS`` under the same rules (e.g. ``-c`` code that calls :func:`cosim.cli.main`)."""
         tmpdir = self._tmpdir()
         p = subprocess.run([sys.executable, *map(str, args)], cwd=cwd, env=self._env(env, tmpdir),
-                           capture_output=True, text=True, timeout=timeout, input=input, preexec_fn=_default_sigint)
+                           capture_output=True, text=True, timeout=timeout, input=input)
         if not tmp_ok:
             self.assert_empty(tmpdir, p)
         return p
@@ -143,8 +144,7 @@ class Cli:
         """The call started, not waited for; ``proc.tmpdir`` is its TMPDIR (check it with
         :meth:`assert_empty` once it has ended)."""
         tmpdir = self._tmpdir()
-        kwargs = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, "text": True,
-                  "preexec_fn": _default_sigint, **kwargs}
+        kwargs = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, "text": True, **kwargs}
         proc = subprocess.Popen([sys.executable, "-m", "cosim.cli", *map(str, args)], cwd=cwd,
                                 env=self._env(env, tmpdir), **kwargs)
         proc.tmpdir = tmpdir

@@ -41,12 +41,6 @@ from pathlib import Path
 ROOT = Path.cwd()
 
 
-def _default_sigint() -> None:
-    """In a child: SIGINT handled the default way, even when this generator runs with SIGINT ignored
-    (started in the background of a non-interactive shell), so that the interrupt cases test the CLI."""
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-
 class Runner:
     """Fresh CLI interpreters with a private, checked TMPDIR."""
 
@@ -75,7 +69,7 @@ class Runner:
         """``python ARGS`` (e.g. ``-c`` code calling the CLI) with the private TMPDIR, checked afterwards."""
         self.calls += 1
         p = subprocess.run([sys.executable, *map(str, args)], cwd=cwd or ROOT, env={**self.env, **(env or {})},
-                           capture_output=True, text=True, timeout=timeout, preexec_fn=_default_sigint)
+                           capture_output=True, text=True, timeout=timeout)
         self._leaked()
         return p
 
@@ -83,7 +77,7 @@ class Runner:
         self.calls += 1
         return subprocess.Popen([sys.executable, "-m", "cosim.cli", *map(str, args)], cwd=cwd or ROOT,
                                 env={**self.env, **(env or {})}, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                text=True, preexec_fn=_default_sigint)
+                                text=True)
 
     def left(self) -> list[str]:
         """What is in the private TMPDIR now (removed and counted as a leak if anything)."""
@@ -415,6 +409,8 @@ def main(argv=None) -> int:
     w.add_argument("--fuzz", type=int, default=40, help="hypothesis cases per FMU (default 40)")
     w.add_argument("--builds", type=int, default=20, help="rounds of two concurrent builds from scratch (default 20)")
     args = ap.parse_args(argv)
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:   # started with nohup/&: the children must not inherit it
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     start = time.perf_counter()
     rows = collect(args.tries, args.fuzz, args.builds)
     text = markdown(rows, args.tries, args.fuzz, time.perf_counter() - start, args.builds)

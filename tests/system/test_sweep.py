@@ -344,7 +344,7 @@ def test_sigterm_leaves_no_report_workers(tmp_path, fmus):
     out = tmp_path / "report"
     cmd = [sys.executable, "-m", "cosim.cli", "report", "-o", str(out), "--quick", "--seeds", "2", "--jobs", "2"]
     code, err, children, alive, _ = _sigterm_when(cmd, lambda e: "report [" in e, ROOT, tmp_path / "stderr.txt")
-    assert code == 130, err
+    assert code == 143, err          # 128 + SIGTERM (issue 22 item 5: it was 130)
     assert children and not alive, f"{len(alive)} worker processes left running: {[p.pid for p in alive]}"
 
 
