@@ -311,8 +311,6 @@ def archives(r: Runner, packed: Path) -> list[tuple]:
     p = r.cli("run", bad)
     rows.append(("archives", "a corrupt member (SystemStructure.ssd)", 1, f"exit {p.returncode}: {p.stderr.strip()[-90:]}",
                  p.returncode == 2 and "SystemStructure.ssd" in p.stderr))
-    rows.append(("archives", "temporary folders left by all the cases above", r.calls,
-                 f"{r.leaks} case(s) left files in TMPDIR", r.leaks == 0))
     return rows
 
 
@@ -352,8 +350,10 @@ def families(r: Runner, packed: Path, tries: int, rounds: int) -> list[tuple]:
     from . import reliability_builds, reliability_inputs
 
     fmus = ROOT / "build" / "fmus"
-    return (interrupts(r, tries) + paths(r, packed) + misuse(r, packed) + archives(r, packed)
+    rows = (interrupts(r, tries) + paths(r, packed) + misuse(r, packed) + archives(r, packed)
             + reliability_inputs.cases(r, packed, fmus) + reliability_builds.cases(r, fmus, rounds))
+    return rows + [("TMPDIR", "temporary files left by all the CLI cases above", r.calls,
+                    f"{r.leaks} case(s) left files in TMPDIR", r.leaks == 0)]
 
 
 def collect(tries: int, examples: int, rounds: int = 20) -> list[tuple]:
