@@ -80,16 +80,21 @@ def parse_fmutool_output(output: str, returncode: int) -> list[str]:
 
 def fmutool_check(fmu_path: str | Path, timeout: float = 120.0) -> list[str]:
     """Problems ``fmutool -input <fmu> -check`` (fmu-manipulation-toolbox) reports; [] = compliant."""
+    from ..children import child_env, run_child
+    from ..files import temporary_folder
+
     path = Path(fmu_path)
     if not path.is_file():
         return [f"{path}: no such FMU"]
-    try:
-        proc = subprocess.run(_fmutool_command() + ["-input", str(path), "-check"],
-                              capture_output=True, text=True, timeout=timeout)
-    except subprocess.TimeoutExpired:
-        return [f"fmutool -check did not finish within {timeout:g} s"]
-    except OSError as error:
-        return [f"cannot run fmutool: {error}"]
+    # fmutool unpacks the FMU into its TMPDIR: a folder of ours, removed even when the timeout kills it
+    with temporary_folder("fmutool") as folder:
+        try:
+            proc = run_child(_fmutool_command() + ["-input", str(path), "-check"], env=child_env(folder),
+                             timeout=timeout)
+        except subprocess.TimeoutExpired:
+            return [f"fmutool -check did not finish within {timeout:g} s"]
+        except OSError as error:
+            return [f"cannot run fmutool: {error}"]
     return parse_fmutool_output(proc.stdout + "\n" + proc.stderr, proc.returncode)
 
 
@@ -106,11 +111,19 @@ def fmpy_validate(fmu_path: str | Path) -> list[str]:
         return [f"fmpy cannot read {path}: {error}"]
 
 
-def fmutool_installed() -> bool:
-    """Whether fmu-manipulation-toolbox (fmutool) is installed in this interpreter's environment."""
+def installed(module: str) -> bool:
+    """Whether ``module`` can be imported in this interpreter's environment (without importing it)."""
     from importlib.util import find_spec
 
-    return find_spec("fmu_manipulation_toolbox") is not None
+    try:
+        return find_spec(module) is not None
+    except (ImportError, ValueError):      # a module hidden or broken in this environment
+        return False
+
+
+def fmutool_installed() -> bool:
+    """Whether fmu-manipulation-toolbox (fmutool) is installed in this interpreter's environment."""
+    return installed("fmu_manipulation_toolbox")
 
 
 def check_fmu(fmu_path: str | Path, fmutool: bool = True) -> list[str]:
@@ -138,7 +151,7 @@ def ssp_problems(path: str | Path) -> list[str]:
     except SspError as error:
         return [str(error)]
     try:
-        problems = validate_folder(Path(tmp))
+        problems = validate_folder(Path(tmp), path)
         return [p.replace(tmp, f"{path}!") for p in problems]
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
