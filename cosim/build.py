@@ -202,6 +202,33 @@ def _install_loader(built: Path, model: str, loader: Path, out: Path) -> None:
         dst.writestr(record, sys.executable + "\n")
 
 
+def result_fingerprint(path: str | os.PathLike) -> str:
+    """SHA-256 over what decides the results of the FMU ``path``: every file in the archive (name and
+    content, in name order) and the model description without its ``generationDateAndTime``. Left out
+    is what only says where and when it was built: the interpreter an abs-cosim FMU records
+    (``resources/abs_cosim_python.txt``) and its loader binary (``binaries/linux64/<model>.so``, which
+    finds that Python and forwards the FMI calls; what runs is the bundled Python). The same sources
+    built from another venv or on another machine give the same fingerprint; the build fingerprint
+    (:func:`fingerprint`) also covers the interpreter and the compiler, which decide whether to rebuild."""
+    import re
+
+    digest = hashlib.sha256(b"fmu-results-v1\0")
+    with zipfile.ZipFile(path) as archive:
+        names = sorted(archive.namelist())
+        ours = f"resources/{BUILD_PYTHON_FILE}" in names
+        skip = {f"resources/{BUILD_PYTHON_FILE}"}
+        if ours:
+            skip |= {n for n in names if n.startswith("binaries/linux64/") and Path(n).name != EXPORT_LIBRARY}
+        for name in names:
+            if name in skip or name.endswith("/"):
+                continue
+            data = archive.read(name)
+            if name == "modelDescription.xml":
+                data = re.sub(rb'\sgenerationDateAndTime="[^"]*"', b"", data, count=1)
+            digest.update(name.encode() + b"\0" + len(data).to_bytes(8, "little") + data)
+    return digest.hexdigest()
+
+
 def check_sources() -> None:
     if not (FMU_SOURCES / SHARED_SCRIPT).is_file():
         raise BuildError(f"FMU sources not found at {FMU_SOURCES}: this installation of abs-cosim is "

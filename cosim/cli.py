@@ -47,8 +47,14 @@ writes the figures and tables into the folder and the Markdown report next to it
   abs-cosim sweep examples/monte_carlo.toml -o results/mc --workers 2
   abs-cosim sweep examples/gain_sensitivity.toml -o results/gains --scheduler tcp://10.0.0.5:8786
   abs-cosim sweep examples/road_speed.toml -o results/road_speed --summary   # draw the maps (PNG)
-re-running a spec into the same folder does only the runs not stored yet; Ctrl-C keeps what is done;
-the cluster is $DASK_SCHEDULER_ADDRESS when set, else a local one (one process per worker)""",
+  abs-cosim sweep examples/monte_carlo.toml -o results/mc --retry-failed     # also redo the failed runs
+  abs-cosim sweep SPEC.toml -o s3://bucket/mc --scheduler tcp://HOST:8786 --workers-write
+re-running a spec into the same folder does only the runs not stored yet (and those lost to the
+infrastructure); Ctrl-C keeps what is done; one sweep at a time writes into a folder; the cluster is
+$DASK_SCHEDULER_ADDRESS when set, else a local one (one process per worker)
+exit codes: 0 every run ok; 1 some runs failed (the model: stored as failed); 2 a bad spec or option;
+3 the cluster or the storage failed, some runs were lost to the infrastructure, or another sweep holds
+the folder (what finished is stored: run the same command again to resume); 130/143 Ctrl-C/SIGTERM""",
     "plot-friction": """examples:
   abs-cosim plot-friction -o friction.png
   abs-cosim plot-friction --road wet -o wet.png""",
@@ -393,11 +399,11 @@ def cmd_plot_friction(args) -> int:
 
 # -- sweep (cosim.sweep): a sub-parser (in parser()) and this handler --------------------------------
 def cmd_sweep(args) -> int:
-    from cosim.sweep import SpecError, run_sweep
-    from cosim.sweep.engine import ClusterError
+    from cosim.sweep import SpecError, SweepStopped, run_sweep
+    from cosim.sweep.lock import FolderBusy
 
-    out = Path(args.output)
-    if out.exists() and not out.is_dir():
+    out = args.output
+    if "://" not in out and Path(out).exists() and not Path(out).is_dir():
         raise UsageError(f"-o {out}: not a folder")
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers {args.workers} is not allowed: the number of worker processes must be >= 1")
@@ -415,18 +421,26 @@ def cmd_sweep(args) -> int:
         raise UsageError("sweep needs a spec: abs-cosim sweep SPEC.toml -o FOLDER (see examples/)")
     try:
         summary = run_sweep(args.spec, out, workers=args.workers, scheduler=args.scheduler,
-                            progress=not args.quiet)
-    except (SpecError, ClusterError) as error:
+                            progress=not args.quiet, retry_failed=args.retry_failed,
+                            workers_write=args.workers_write)
+    except SpecError as error:
         raise UsageError(str(error)) from None
+    except (SweepStopped, FolderBusy) as error:
+        print(f"abs-cosim: sweep stopped: {_one_line(str(error))}", file=sys.stderr)
+        return 3
     except KeyboardInterrupt as stop:
         s = getattr(stop, "summary", None)
         if s is None:
             raise
         print(f"abs-cosim: interrupted: {s.skipped + s.done} of {s.planned} runs stored in {s.out} "
               f"(run the same command again to resume)", file=sys.stderr)
-        return 130
+        return getattr(stop, "exit_code", 130)
     print(f"{summary.out}: {summary.planned} runs, {summary.skipped} already stored, {summary.done} done now "
-          f"({summary.failed} failed) in {summary.seconds:.1f} s")
+          f"({summary.failed} failed, {summary.lost} lost to the infrastructure) in {summary.seconds:.1f} s")
+    if summary.lost:
+        print(f"abs-cosim: {summary.lost} runs lost to the infrastructure (see their error column): run the "
+              f"same command again to redo them", file=sys.stderr)
+        return 3
     return 1 if summary.failed else 0
 
 
@@ -500,11 +514,18 @@ def parser() -> argparse.ArgumentParser:
     p = add("sweep", cmd_sweep, "run a scenario sweep or Monte Carlo (TOML spec) on Dask into a Parquet "
             "dataset; resumes what is stored")
     p.add_argument("spec", nargs="?", help="the sweep spec (TOML), see examples/")
-    p.add_argument("-o", "--output", required=True, metavar="DIR", help="results folder (Parquet parts in DIR/runs)")
+    p.add_argument("-o", "--output", required=True, metavar="DIR",
+                   help="results folder, a path or an fsspec URL (Parquet parts in DIR/runs)")
     p.add_argument("--workers", type=int, help="local worker processes (default: the number of CPUs)")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                    help="an existing Dask scheduler (default: $DASK_SCHEDULER_ADDRESS, else a local cluster)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--retry-failed", action="store_true",
+                   help="also redo the runs stored as failed by the model (those lost to the infrastructure are "
+                        "always redone)")
+    p.add_argument("--workers-write", action="store_true",
+                   help="each worker stores its own rows and series in DIR (a path or URL every worker reaches: a "
+                        "shared file system, s3://...); the client only merges small parts")
     p.add_argument("--summary", action="store_true",
                    help="do not run: draw the maps and distributions of the results in DIR (PNG)")
 

@@ -1,16 +1,23 @@
 """From a spec to the runs: the systems read (FMUs built if needed), every value checked, the run keys.
 
 Nothing here loads an FMU: the checks read the model descriptions (fmpy) and this project's parameter
-tables, so a bad spec fails in a second, before a worker starts.
+tables, so a bad spec fails in a second, before a worker starts. The runs themselves are not listed
+(:class:`cosim.sweep.runs.Runs` makes each when it is asked for): planning a million runs takes the
+time and memory of planning ten.
 """
 from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterable, Sequence
 
-from .spec import Run, Spec, SpecError, expand
+from .runs import CaseRuns, Runs, check_distinct, identity_digest
+from .spec import UNITS, Factor, Spec, SpecError
+
+#: A factor with more values than this has its values checked at this many evenly spread indices
+#: (both ends included): the ranges of the parameter tables are intervals, so the ends decide.
+CHECKED_VALUES = 10_000
 
 
 @dataclass
@@ -18,7 +25,7 @@ class SystemPlan:
     """What a worker needs to rebuild one system: plain data, FMUs by fingerprint."""
 
     name: str
-    components: dict[str, tuple[str, str]]         # instance -> (FMU file name, fingerprint)
+    components: dict[str, tuple[str, str]]         # instance -> (FMU file name, result fingerprint)
     connections: list[tuple[str, str, str, str]]
     parameters: dict[str, dict[str, Any]]
     step: float
@@ -38,7 +45,8 @@ class Plan:
     spec: Spec
     systems: dict[str, SystemPlan]                 # case label -> system
     fmus: dict[str, tuple[str, bytes]]             # fingerprint -> (file name, content)
-    runs: list[Run] = field(default_factory=list)
+    runs: Sequence = field(default_factory=list)   # a cosim.sweep.runs.Runs
+    columns: dict[str, dict[str, str]] = field(default_factory=dict)   # varied column -> unit, description
 
     def context(self) -> dict[str, Any]:
         """What every worker gets once (Dask scatters it): systems, FMU files, settings."""
@@ -49,12 +57,11 @@ class Plan:
 
 
 def fmu_fingerprint(path: Path) -> str:
-    """The build fingerprint of an FMU: the stamp ``abs-cosim build`` writes next to it
-    (:func:`cosim.build.fingerprint` of its sources) when present, else the SHA-256 of the file."""
-    stamp = path.with_name(path.name + ".sha256")
-    if stamp.is_file():
-        return stamp.read_text().strip()
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+    """The result fingerprint of an FMU (:func:`cosim.build.result_fingerprint`): its contents without
+    the build's time, interpreter path and loader, so that a run's key does not depend on them."""
+    from ..build import result_fingerprint
+
+    return result_fingerprint(path)
 
 
 def _read_system(name: str, fmu_dir: Path):
@@ -93,12 +100,14 @@ class _Checker:
 
         self.label = label
         self.variables: dict[str, dict[str, Variable]] = {}
+        self.descriptions: dict[str, str] = {}
         self.tables: dict[str, dict] = {}
         tables = parameter_tables()
         for comp, path in system.components.items():
             md = read_model_description(str(path))
             self.variables[comp] = {v.name: Variable(v.name, v.valueReference, v.type, v.causality,
-                                                     v.variability, None, v.start) for v in md.modelVariables}
+                                                     v.variability, v.unit, v.start) for v in md.modelVariables}
+            self.descriptions.update({f"{comp}.{v.name}": v.description or "" for v in md.modelVariables})
             model = md.coSimulation.modelIdentifier if md.coSimulation else None
             self.tables[comp] = tables.get(model, {})
 
@@ -115,6 +124,10 @@ class _Checker:
             raise SpecError(f"{where}: {name} is an {v.causality}, not a {' or '.join(causality)}")
         return v
 
+    def has(self, name: str) -> bool:
+        comp, var = name.split(".", 1)
+        return var in self.variables.get(comp, {})
+
     def value(self, where: str, name: str, value: Any) -> None:
         from ..slave import _convert
 
@@ -127,11 +140,28 @@ class _Checker:
         except ValueError as error:
             raise SpecError(f"{where}: {name.split('.', 1)[0]}.{error}") from None
 
+    def unit(self, where: str, factor: Factor, target: str) -> None:
+        """A factor written in ``unit`` must convert into the target's own unit."""
+        if factor.unit is None:
+            return
+        own = self.variable(where, target).unit
+        if UNITS[factor.unit][0] != own:
+            raise SpecError(f"{where}.unit: {factor.unit} converts to {UNITS[factor.unit][0]}, but {target} is in "
+                            f"{own or 'no unit'}")
 
-def check(spec: Spec, label: str, system) -> set[str]:
+
+def checked(values: Sequence[Any]) -> Iterable[Any]:
+    """Every value, or CHECKED_VALUES of them evenly spread (both ends) when there are more."""
+    n = len(values)
+    if n <= CHECKED_VALUES:
+        return values
+    return (values[(n - 1) * k // (CHECKED_VALUES - 1)] for k in range(CHECKED_VALUES))
+
+
+def check(spec: Spec, label: str, system, c: _Checker | None = None) -> set[str]:
     """Every value the spec gives ``system`` (case ``label``): SpecError naming the first bad one.
     Returns the optional targets the system does not have."""
-    c = _Checker(label, system)
+    c = c or _Checker(label, system)
     case = next(x for x in spec.cases if x.label == label)
     for name, value in spec.fixed.items():
         c.value(f"fixed.{name}", name, value)
@@ -140,18 +170,18 @@ def check(spec: Spec, label: str, system) -> set[str]:
     missing = set()
     for f in spec.factors:
         for t in f.targets:
-            comp, var = t.split(".", 1)
-            if t in f.optional and var not in c.variables.get(comp, {}):
+            if t in f.optional and not c.has(t):
                 missing.add(t)
                 continue
-            for value in f.values:
-                c.value(f"vary.{f.name}", t, value)
+            c.unit(f"vary.{f.name}", f, t)
+            for value in checked(f.values):
+                c.value(f"vary.{f.name}", t, f.setting(value))
     if spec.sample:
         for name, (low, high) in spec.sample.bounds.items():
             for value in (low, high):
                 c.value(f"sample.params.{name}", name, int(round(value)) if name in spec.sample.integer else value)
     if spec.seed_parameter:
-        for seed in spec.seeds:
+        for seed in checked(spec.seeds):
             c.value("seeds", spec.seed_parameter, seed)
     if spec.stop_when:
         v = c.variable("stop_when", ".".join(spec.stop_when), ("output",))
@@ -162,39 +192,76 @@ def check(spec: Spec, label: str, system) -> set[str]:
     return missing
 
 
-def make_plan(spec: Spec, fmu_dir: Path | None = None) -> Plan:
-    """Read every system of ``spec`` (building the FMUs if needed), check every value, list the runs."""
-    from ..paths import FMU_DIR
+def describe_columns(spec: Spec, c: _Checker) -> dict[str, dict[str, str]]:
+    """Unit and description of every varied column (the Parquet schema's field metadata)."""
+    columns = {}
+    for f in spec.factors:
+        present = [t for t in f.targets if c.has(t)]
+        units = {c.variable("", t).unit or "" for t in present if c.variable("", t).type == "Real"}
+        own = units.pop() if len(units) == 1 else ""
+        text = f"varied (vary.{f.name}): sets {', '.join(f.targets)}"
+        if f.unit:
+            _, a, b = UNITS[f.unit]
+            text += f"; stored in {f.unit} as written in the spec, the FMUs get value * {a:g} / {b:g} in {own}"
+        elif f.scale is not None:
+            text += f"; the spec's numbers x {f.scale!r}, stored in the variables' unit {own or '(none)'}"
+        if len(present) == 1 and c.descriptions.get(present[0]):
+            text += f"; {present[0]}: {c.descriptions[present[0]]}"
+        columns[f.name] = {"unit": f.unit or own, "description": text}
+    if spec.sample:
+        for name in spec.sample.bounds:
+            columns[name] = {"unit": c.variable("", name).unit or "",
+                             "description": f"sampled ({spec.sample.method}, seed {spec.sample.seed}): "
+                                            f"{c.descriptions.get(name, name)}"}
+    if spec.seed_parameter:
+        columns["seed"] = {"unit": "", "description": f"noise seed, sets {spec.seed_parameter}"}
+    return columns
+
+
+def _system_plan(spec: Spec, case, fmu_dir: Path, fmus: dict) -> tuple[SystemPlan, set[str], dict]:
+    """Read, check and describe one case's system; its FMUs go into ``fmus`` by fingerprint."""
     from ..ssp import SspError
+
+    try:
+        system = _read_system(case.system, fmu_dir)
+    except SspError as error:
+        raise SpecError(f"{spec.source}: systems: {error}") from None
+    try:
+        try:
+            checker = _Checker(case.label, system)
+            missing = check(spec, case.label, system, checker)
+            columns = describe_columns(spec, checker)
+        except SpecError as error:
+            raise SpecError(f"{spec.source}: {error}") from None
+        components = {}
+        for comp, path in system.components.items():
+            fp = fmu_fingerprint(Path(path))
+            fmus.setdefault(fp, (Path(path).name, Path(path).read_bytes()))
+            components[comp] = (Path(path).name, fp)
+        plan = SystemPlan(system.name, components, [(c.source, c.output, c.target, c.input) for c in system.connections],
+                          {k: dict(v) for k, v in system.parameters.items()}, system.step, system.start_time,
+                          system.stop_time)
+    finally:
+        system.cleanup()
+    return plan, missing, columns
+
+
+def make_plan(spec: Spec, fmu_dir: Path | None = None) -> Plan:
+    """Read every system of ``spec`` (building the FMUs if needed), check every value; the runs are
+    made when asked for (``plan.runs``, a sequence of ``spec.size`` runs)."""
+    from ..paths import FMU_DIR
 
     fmu_dir = Path(fmu_dir) if fmu_dir else FMU_DIR
     systems: dict[str, SystemPlan] = {}
     fmus: dict[str, tuple[str, bytes]] = {}
-    identities = {}
-    missing: dict[str, set[str]] = {}
+    cases = []
+    columns: dict[str, dict[str, str]] = {}
     for case in spec.cases:
-        try:
-            system = _read_system(case.system, fmu_dir)
-        except SspError as error:
-            raise SpecError(f"{spec.source}: systems: {error}") from None
-        try:
-            try:
-                missing[case.label] = check(spec, case.label, system)
-            except SpecError as error:
-                raise SpecError(f"{spec.source}: {error}") from None
-            components = {}
-            for comp, path in system.components.items():
-                fp = fmu_fingerprint(Path(path))
-                fmus.setdefault(fp, (Path(path).name, Path(path).read_bytes()))
-                components[comp] = (Path(path).name, fp)
-            plan = SystemPlan(system.name, components,
-                              [(c.source, c.output, c.target, c.input) for c in system.connections],
-                              {k: dict(v) for k, v in system.parameters.items()}, system.step, system.start_time,
-                              system.stop_time)
-        finally:
-            system.cleanup()
+        plan, missing, described = _system_plan(spec, case, fmu_dir, fmus)
         systems[case.label] = plan
-        identities[case.label] = plan.identity(spec)
-    plan = Plan(spec, systems, fmus)
-    plan.runs = expand(spec, identities, missing)
-    return plan
+        for name, meta in described.items():
+            columns.setdefault(name, meta)
+        cases.append(CaseRuns(case.label, case.system, identity_digest(plan.identity(spec)),
+                              {**spec.fixed, **case.params}, frozenset(missing)))
+    check_distinct(spec, cases)
+    return Plan(spec, systems, fmus, Runs(spec, cases), columns)

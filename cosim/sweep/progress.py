@@ -73,3 +73,18 @@ def duration(seconds: float) -> str:
         return "?"
     seconds = int(round(seconds))
     return f"{seconds // 60}m{seconds % 60:02d}s" if seconds >= 60 else f"{seconds}s"
+
+
+def value_text(value, unit: str = "") -> str:
+    """A column value for people: numbers to 6 significant digits, with the unit."""
+    if isinstance(value, float):
+        text = f"{value:.6g}"
+    else:
+        text = str(value)
+    return f"{text} {unit}" if unit else text
+
+
+def run_label(item: dict, columns: dict[str, dict[str, str]]) -> str:
+    """``case name=value unit, ...`` for the progress bar (units as stored, e.g. km/h as written)."""
+    values = ", ".join(f"{k}={value_text(v, columns.get(k, {}).get('unit', ''))}" for k, v in item["columns"].items())
+    return f"{item['case']} {values}"[:70]

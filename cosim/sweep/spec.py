@@ -23,7 +23,7 @@ Layout (every key but ``systems`` is optional; see ``examples/*.toml``)::
     start = 20.0                            # start/stop/num: evenly spaced, both ends included
     stop = 120.0
     num = 6
-    scale = 0.2777777777777778              # values x scale (here km/h -> m/s)
+    unit = "km/h"                           # the values' unit: stored so, converted for the FMU
     [vary.road]                             # a named factor setting several variables at once
     values = ["dry", "wet", "snow", "ice"]
     set = ["plant.road", "reference.road"]
@@ -46,20 +46,31 @@ Every ``component.variable`` is checked against the FMU's model description (the
 the variable exists and is a parameter, the value converts to its FMI type: the checks of
 :func:`cosim.run.simulate`) and, for this project's FMUs, against the allowed range of its parameter
 table (:mod:`plant.parameters`, :mod:`controllers.parameters`): :class:`SpecError` names the entry.
+
+Units of a varied value: with ``unit`` (one of :data:`UNITS`) the results keep the spec's own numbers
+and the FMU gets them converted into the variable's unit (km/h: value / 3.6 m/s); with ``scale`` the
+results keep the scaled numbers, in the variable's unit. Either way the Parquet schema says which.
+
+A spec plans at most :data:`MAX_RUNS` runs (counted from the sizes, before any run is listed), and no
+two of its runs may be identical (a value twice in a list, a seed twice): runs are keyed by what
+decides their result, so a duplicate could not be stored twice.
 """
 from __future__ import annotations
 
-import hashlib
-import itertools
-import json
 import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 from .. import metrics as _metrics
 
+#: The most runs one spec may plan: the client keeps 13 bytes per stored run to resume (see
+#: ``cosim.sweep.store.Index``) and a Latin hypercube 8 bytes per sampled value; split larger studies.
+MAX_RUNS = 10_000_000
+#: Units a varied value may be written in: unit -> (the variable's unit, a, b): the FMU gets value * a / b.
+UNITS = {"km/h": ("m/s", 1.0, 3.6), "deg": ("rad", math.pi, 180.0), "rad": ("deg", 180.0, math.pi)}
+FACTOR_KEYS = ("values", "start", "stop", "num", "scale", "unit", "set", "optional")
 TOP_KEYS = {"name", "algorithm", "stop_time", "step", "stop_when", "metrics", "signals", "systems", "fixed",
             "vary", "sample", "seeds"}
 SAMPLE_METHODS = ("random", "lhs")
@@ -89,9 +100,42 @@ class Factor:
     """One entry of [vary]: a column name, the values and the variables each value goes to."""
 
     name: str
-    values: tuple
+    values: Sequence[Any]                      # a tuple, or a Linspace (its values made when asked)
     targets: tuple[str, ...]
     optional: tuple[str, ...] = ()            # set only in the systems that have the variable
+    unit: str | None = None                   # the unit of ``values`` (a key of UNITS), converted when set
+    scale: float | None = None                # ``values`` are already scaled by it
+
+    def setting(self, value: Any) -> Any:
+        """The value the FMU variables get for the column value ``value`` (converted from ``unit``)."""
+        if self.unit is None or self.unit not in UNITS:
+            return value
+        _, a, b = UNITS[self.unit]
+        return value * a / b
+
+
+class Linspace(Sequence[float]):
+    """``num`` evenly spaced values from ``start`` to ``stop`` (both included), each times ``scale``,
+    made one at a time: a grid of a billion points costs nothing until its runs are listed."""
+
+    def __init__(self, start: float, stop: float, num: int, scale: float | None = None):
+        self.start, self.stop, self.num, self.scale = start, stop, num, scale
+
+    def __len__(self) -> int:
+        return self.num
+
+    def __getitem__(self, i):  # type: ignore[override]
+        if isinstance(i, slice):
+            return [self[k] for k in range(*i.indices(self.num))]
+        if i < 0:
+            i += self.num
+        if not 0 <= i < self.num:
+            raise IndexError(i)
+        value = float(self.start + (self.stop - self.start) * i / (self.num - 1)) if self.num > 1 else float(self.start)
+        return value * self.scale if self.scale is not None else value
+
+    def __repr__(self) -> str:
+        return f"Linspace({self.start!r}, {self.stop!r}, {self.num!r}, scale={self.scale!r})"
 
 
 @dataclass(frozen=True)
@@ -117,9 +161,14 @@ class Spec:
     factors: tuple[Factor, ...] = ()
     sample: Sample | None = None
     seed_parameter: str | None = None
-    seeds: tuple[int, ...] = ()
+    seeds: Sequence[int] = ()                  # a tuple, or a range for count/start
     source: str = "<spec>"
     text: str = ""
+
+    @property
+    def size(self) -> int:
+        """The number of runs: cases x grid x sample x seeds."""
+        return planned_runs(self.cases, self.factors, self.sample, self.seeds)
 
 
 @dataclass(frozen=True)
@@ -161,40 +210,51 @@ def _scalar(where: str, value: Any) -> Any:
     raise _fail(where, f"{value!r} is not a number, a string or a Boolean")
 
 
-def _factor(key: str, entry: Any) -> Factor:
-    where = f"vary.{key}"
-    if isinstance(entry, list):
-        entry = {"values": entry}
-    if not isinstance(entry, dict):
-        raise _fail(where, "expected a list of values or a table with values, or start/stop/num")
-    unknown = set(entry) - {"values", "start", "stop", "num", "scale", "set", "optional"}
-    if unknown:
-        raise _fail(where, f"unknown key {sorted(unknown)[0]!r}; allowed: values, start, stop, num, scale, set, "
-                           f"optional")
+def _values(where: str, entry: dict) -> Sequence[Any]:
+    """The values of a [vary] entry: a list, or start/stop/num (made lazily: see Linspace)."""
     if "values" in entry:
         if {"start", "stop", "num"} & set(entry):
             raise _fail(where, "give either values or start/stop/num, not both")
         values = entry["values"]
         if not isinstance(values, list):
             raise _fail(where + ".values", f"{values!r} is not a list")
-        values = [_scalar(f"{where}.values[{i}]", v) for i, v in enumerate(values)]
-    elif {"start", "stop", "num"} <= set(entry):
-        start = _number(where + ".start", entry["start"])
-        stop = _number(where + ".stop", entry["stop"])
-        num = _number(where + ".num", entry["num"], integer=True)
-        if num < 0:
-            raise _fail(where + ".num", f"{num} is not allowed: must be >= 1")
-        values = [start + (stop - start) * i / (num - 1) for i in range(num)] if num > 1 else [start] * num
-        values = [float(v) for v in values]
-    else:
+        return tuple(_scalar(f"{where}.values[{i}]", v) for i, v in enumerate(values))
+    if not {"start", "stop", "num"} <= set(entry):
         raise _fail(where, "expected values = [...] or start, stop and num")
-    if not values:
-        raise _fail(where, "the grid is empty: give at least one value")
-    if "scale" in entry:
-        scale = _number(where + ".scale", entry["scale"])
-        if any(isinstance(v, (str, bool)) for v in values):
-            raise _fail(where + ".scale", "only numbers can be scaled")
-        values = [v * scale for v in values]
+    start = _number(where + ".start", entry["start"])
+    stop = _number(where + ".stop", entry["stop"])
+    num = _number(where + ".num", entry["num"], integer=True)
+    if num < 0:
+        raise _fail(where + ".num", f"{num} is not allowed: must be >= 1")
+    if num > MAX_RUNS:
+        raise _fail(where + ".num", f"{num} is not allowed: a sweep plans at most {MAX_RUNS:,} runs")
+    if num > 1 and start == stop:
+        raise _fail(where, f"start = stop = {start!r} with num = {num}: every value would be the same run")
+    return Linspace(start, stop, num)
+
+
+def _scaled(where: str, entry: dict, values: Sequence[Any]) -> tuple[Sequence[Any], float | None, str | None]:
+    """``values`` times ``scale`` (if given), and the ``unit`` they are written in (if given)."""
+    numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values[:1000])
+    unit = entry.get("unit")
+    if unit is not None and unit not in UNITS:
+        raise _fail(where + ".unit", f"{unit!r} is not known; known: {', '.join(UNITS)} (or leave it out: "
+                                     f"the variable's own unit)")
+    if unit is not None and "scale" in entry:
+        raise _fail(where, "give unit or scale, not both")
+    if unit is not None and not numeric:
+        raise _fail(where + ".unit", "only numbers have a unit")
+    if "scale" not in entry:
+        return values, None, unit
+    scale = float(_number(where + ".scale", entry["scale"]))
+    if not numeric:
+        raise _fail(where + ".scale", "only numbers can be scaled")
+    if isinstance(values, Linspace):
+        return Linspace(values.start, values.stop, values.num, scale), scale, None
+    return tuple(v * scale for v in values), scale, None
+
+
+def _targets(where: str, key: str, entry: dict) -> tuple[tuple[str, ...], tuple[str, ...]]:
     targets = entry.get("set", [key])
     if isinstance(targets, str):
         targets = [targets]
@@ -206,8 +266,36 @@ def _factor(key: str, entry: Any) -> Factor:
     optional = entry.get("optional", [])
     if not isinstance(optional, list):
         raise _fail(where + ".optional", f"{optional!r} is not a list of component.variable names")
-    optional = tuple(_name(f"{where}.optional", t) for t in optional)
-    return Factor(key, tuple(values), targets + optional, optional)
+    return targets, tuple(_name(f"{where}.optional", t) for t in optional)
+
+
+def _factor(key: str, entry: Any) -> Factor:
+    where = f"vary.{key}"
+    if isinstance(entry, list):
+        entry = {"values": entry}
+    if not isinstance(entry, dict):
+        raise _fail(where, "expected a list of values or a table with values, or start/stop/num")
+    unknown = set(entry) - set(FACTOR_KEYS)
+    if unknown:
+        raise _fail(where, f"unknown key {sorted(unknown)[0]!r}; allowed: {', '.join(FACTOR_KEYS)}")
+    values = _values(where, entry)
+    if not len(values):
+        raise _fail(where, "the grid is empty: give at least one value")
+    if isinstance(values, tuple):
+        _distinct(where + ".values", values)
+    values, scale, unit = _scaled(where, entry, values)
+    targets, optional = _targets(where, key, entry)
+    return Factor(key, values, targets + optional, optional, unit, scale)
+
+
+def _distinct(where: str, values: Sequence[Any]) -> None:
+    """Two equal values would be two identical runs (one key): refuse them."""
+    seen: set = set()
+    for v in values:
+        marker = (type(v) is bool, v)         # True and 1 are different settings
+        if marker in seen:
+            raise _fail(where, f"{v!r} is given twice: it would be the same run twice")
+        seen.add(marker)
 
 
 def _sample(entry: Any) -> Sample:
@@ -285,24 +373,17 @@ def parse(text: str, source: str = "<spec>") -> Spec:
         raise SpecError(f"{source}: {error}") from None
 
 
-def _parse(doc: dict, source: str, text: str) -> Spec:
-    unknown = set(doc) - TOP_KEYS
-    if unknown:
-        raise SpecError(f"unknown key {sorted(unknown)[0]!r}; allowed: {', '.join(sorted(TOP_KEYS))}")
-    if "systems" not in doc:
-        raise _fail("systems", "missing: name at least one system")
+def _settings(doc: dict) -> dict[str, Any]:
+    """The run settings: algorithm, stop_time, step, stop_when, metrics, signals."""
     from ..master import ALGORITHMS
 
     algorithm = doc.get("algorithm", "jacobi")
     if algorithm not in ALGORITHMS:
         raise _fail("algorithm", f"{algorithm!r} is not known; choose one of {', '.join(ALGORITHMS)}")
-    stop_time = float(_number("stop_time", doc.get("stop_time", 30.0), positive=True))
     step = doc.get("step")
-    step = None if step is None else float(_number("step", step, positive=True))
     stop_when = doc.get("stop_when", "plant.stopped")
     if not isinstance(stop_when, str):
         raise _fail("stop_when", f"{stop_when!r} is not a component.output name (or \"\")")
-    stop = tuple(_name("stop_when", stop_when).split(".", 1)) if stop_when else None
     known = metric_names()
     metrics = doc.get("metrics", list(_metrics.COLUMNS))
     if not isinstance(metrics, list) or not metrics:
@@ -313,7 +394,62 @@ def _parse(doc: dict, source: str, text: str) -> Spec:
     signals = doc.get("signals", [])
     if not isinstance(signals, list):
         raise _fail("signals", "expected a list of component.variable names")
-    signals = [_name("signals", s) for s in signals]
+    return {"algorithm": algorithm,
+            "stop_time": float(_number("stop_time", doc.get("stop_time", 30.0), positive=True)),
+            "step": None if step is None else float(_number("step", step, positive=True)),
+            "stop_when": tuple(_name("stop_when", stop_when).split(".", 1)) if stop_when else None,
+            "metrics": tuple(metrics), "signals": tuple(_name("signals", s) for s in signals)}
+
+
+def _seeds(s: Any) -> tuple[str, Sequence[int]]:
+    """The [seeds] table: the parameter and its seeds (a range for count/start)."""
+    if not isinstance(s, dict):
+        raise _fail("seeds", "expected a table with parameter and count (or values)")
+    unknown = set(s) - {"parameter", "count", "start", "values"}
+    if unknown:
+        raise _fail("seeds", f"unknown key {sorted(unknown)[0]!r}; allowed: parameter, count, start, values")
+    parameter = _name("seeds.parameter", s.get("parameter", "plant.seed"))
+    seeds: Sequence[int]
+    if "values" in s:
+        if not isinstance(s["values"], list):
+            raise _fail("seeds.values", f"{s['values']!r} is not a list of integers")
+        seeds = tuple(_number(f"seeds.values[{i}]", v, integer=True) for i, v in enumerate(s["values"]))
+        _distinct("seeds.values", seeds)
+    elif "count" in s:
+        count = _number("seeds.count", s["count"], integer=True)
+        start = _number("seeds.start", s.get("start", 0), integer=True)
+        if count > MAX_RUNS:
+            raise _fail("seeds.count", f"{count} is not allowed: a sweep plans at most {MAX_RUNS:,} runs")
+        seeds = range(start, start + count)
+    else:
+        raise _fail("seeds", "give count (and start) or values")
+    if not seeds:
+        raise _fail("seeds", "no seeds: count must be >= 1 or values non-empty")
+    return parameter, seeds
+
+
+def planned_runs(cases, factors, sample, seeds) -> int:
+    """cases x grid x sample x seeds, counted without listing a run."""
+    return len(cases) * math.prod(len(f.values) for f in factors) * (sample.n if sample else 1) * (len(seeds) or 1)
+
+
+def _check_size(cases, factors, sample, seeds) -> None:
+    total = planned_runs(cases, factors, sample, seeds)
+    if total > MAX_RUNS:
+        sizes = [f"{len(cases)} systems"] + [f"{len(f.values):,} {f.name}" for f in factors]
+        sizes += [f"{sample.n:,} samples"] if sample else []
+        sizes += [f"{len(seeds):,} seeds"] if seeds else []
+        raise _fail("vary", f"the spec plans {total:,} runs ({' x '.join(sizes)}); at most {MAX_RUNS:,} are "
+                            f"allowed in one sweep: split it into several specs")
+
+
+def _parse(doc: dict, source: str, text: str) -> Spec:
+    unknown = set(doc) - TOP_KEYS
+    if unknown:
+        raise SpecError(f"unknown key {sorted(unknown)[0]!r}; allowed: {', '.join(sorted(TOP_KEYS))}")
+    if "systems" not in doc:
+        raise _fail("systems", "missing: name at least one system")
+    settings = _settings(doc)
     fixed = doc.get("fixed", {})
     if not isinstance(fixed, dict):
         raise _fail("fixed", "expected a table of component.variable = value")
@@ -323,27 +459,7 @@ def _parse(doc: dict, source: str, text: str) -> Spec:
         raise _fail("vary", "expected a table of parameters to vary")
     factors = tuple(_factor(k, v) for k, v in vary.items())
     sample = _sample(doc["sample"]) if "sample" in doc else None
-    seed_parameter, seeds = None, ()
-    if "seeds" in doc:
-        s = doc["seeds"]
-        if not isinstance(s, dict):
-            raise _fail("seeds", "expected a table with parameter and count (or values)")
-        unknown = set(s) - {"parameter", "count", "start", "values"}
-        if unknown:
-            raise _fail("seeds", f"unknown key {sorted(unknown)[0]!r}; allowed: parameter, count, start, values")
-        seed_parameter = _name("seeds.parameter", s.get("parameter", "plant.seed"))
-        if "values" in s:
-            if not isinstance(s["values"], list):
-                raise _fail("seeds.values", f"{s['values']!r} is not a list of integers")
-            seeds = tuple(_number(f"seeds.values[{i}]", v, integer=True) for i, v in enumerate(s["values"]))
-        elif "count" in s:
-            count = _number("seeds.count", s["count"], integer=True)
-            start = _number("seeds.start", s.get("start", 0), integer=True)
-            seeds = tuple(range(start, start + count))
-        else:
-            raise _fail("seeds", "give count (and start) or values")
-        if not seeds:
-            raise _fail("seeds", "no seeds: count must be >= 1 or values non-empty")
+    seed_parameter, seeds = _seeds(doc["seeds"]) if "seeds" in doc else (None, ())
     targets = [t for f in factors for t in f.targets] + list(sample.bounds if sample else ())
     targets += [seed_parameter] if seed_parameter else []
     for t in targets:
@@ -352,8 +468,10 @@ def _parse(doc: dict, source: str, text: str) -> Spec:
     name = doc.get("name", Path(source).stem)
     if not isinstance(name, str):
         raise _fail("name", f"{name!r} is not a string")
-    return Spec(name, _cases(doc["systems"]), algorithm, stop_time, step, stop, tuple(metrics), tuple(signals),
-                fixed, factors, sample, seed_parameter, seeds, source, text)
+    cases = _cases(doc["systems"])
+    _check_size(cases, factors, sample, seeds)
+    return Spec(name, cases, fixed=fixed, factors=factors, sample=sample, seed_parameter=seed_parameter,
+                seeds=seeds, source=source, text=text, **settings)
 
 
 def load(path: str | Path) -> Spec:
@@ -362,76 +480,3 @@ def load(path: str | Path) -> Spec:
     if not path.is_file():
         raise SpecError(f"sweep spec not found: {path}")
     return parse(path.read_text(encoding="utf-8"), str(path))
-
-
-# -- the runs -----------------------------------------------------------------------------------
-def sample_points(sample: Sample) -> list[dict[str, float]]:
-    """The ``n`` points of the sample: uniform random (numpy) or a Latin hypercube (scipy.stats.qmc),
-    both from the sample's seed, scaled to [low, high) per variable."""
-    import numpy as np
-
-    names = list(sample.bounds)
-    if sample.method == "lhs":
-        from scipy.stats import qmc
-
-        unit = qmc.LatinHypercube(d=len(names), seed=sample.seed).random(sample.n)
-    else:
-        unit = np.random.default_rng(sample.seed).random((sample.n, len(names)))
-    points = []
-    for row in unit:
-        point = {}
-        for name, u in zip(names, row):
-            low, high = sample.bounds[name]
-            value = float(low + (high - low) * u)
-            point[name] = int(round(value)) if name in sample.integer else value
-        points.append(point)
-    return points
-
-
-def _split(params: dict[str, Any]) -> dict[str, dict[str, Any]]:
-    out: dict[str, dict[str, Any]] = {}
-    for name, value in params.items():
-        comp, var = name.split(".", 1)
-        out.setdefault(comp, {})[var] = value
-    return out
-
-
-def run_key(system: dict[str, Any], params: dict[str, dict[str, Any]]) -> str:
-    """SHA-256 (hex, 24 digits) of what decides a run's result: the system (its FMU fingerprints,
-    wiring, parameter sets, step), the algorithm and stop settings, and the parameters set on top."""
-    blob = json.dumps({"system": system, "params": params}, sort_keys=True, default=repr)
-    return hashlib.sha256(blob.encode()).hexdigest()[:24]
-
-
-def expand(spec: Spec, identities: dict[str, dict[str, Any]], missing: dict[str, set[str]] | None = None
-           ) -> list[Run]:
-    """Every run of ``spec``: cases x grid x sample x seeds, in that order. ``identities`` gives, per
-    case label, what identifies its system (see :func:`run_key`); ``missing`` the optional targets
-    a case's system does not have."""
-    grid = list(itertools.product(*[f.values for f in spec.factors]))
-    points = sample_points(spec.sample) if spec.sample else [{}]
-    seeds = spec.seeds or (None,)
-    runs, seen = [], {}
-    for case in spec.cases:
-        for combo in grid:
-            for point in points:
-                for seed in seeds:
-                    columns: dict[str, Any] = {}
-                    values = {**spec.fixed, **case.params}
-                    for f, v in zip(spec.factors, combo):
-                        columns[f.name] = v
-                        skip = (missing or {}).get(case.label, set())
-                        values.update({t: v for t in f.targets if t not in skip})
-                    columns.update(point)
-                    values.update(point)
-                    if seed is not None:
-                        columns["seed"] = seed
-                        values[spec.seed_parameter] = seed
-                    params = _split(values)
-                    key = run_key(identities[case.label], params)
-                    if key in seen:
-                        raise SpecError(f"{spec.source}: systems {seen[key]!r} and {case.label!r} give identical "
-                                        f"runs ({columns}); make them differ or drop one")
-                    seen[key] = case.label
-                    runs.append(Run(key, case.label, case.system, columns, params))
-    return runs

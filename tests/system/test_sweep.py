@@ -1,32 +1,32 @@
 """Sweeps (cosim.sweep, ``abs-cosim sweep``) on a local Dask cluster, and the report's engine.
 
 Expected values: every row of a sweep is compared with the same run done alone through
-:func:`cosim.run.simulate` and :func:`cosim.metrics.compute` in this process (bit for bit, NaN
-where both are NaN); the failing run is the plant with phi = 10 deg, which the rig refuses at
-initialization because sin(phi) - mu cos(phi) <= 0 (plant/rig.py) although 10 is inside the
-table's range (0, 90): the row must carry that message. Runs are short (stop_time 0.3-1 s) to keep
-the tier fast.
+:func:`cosim.run.simulate` and :func:`cosim.metrics.compute` in this process (bit for bit; a metric
+that is NaN there is null in the Parquet rows); the failing run is the plant with phi = 10 deg, which
+the rig refuses at initialization because sin(phi) - mu cos(phi) <= 0 (plant/rig.py) although 10 is
+inside the table's range (0, 90): the row must carry that message. Runs are short (stop_time 0.3-1 s)
+to keep the tier fast. Every test that starts a cluster does so with a TMPDIR of its own
+(tests/sweep_support.py), so that its check for left-over folders sees only its own.
 """
+import contextlib
 import json
 import math
 import os
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from sweep_support import FMU_DIR, ROOT, leftovers, private_tmp, rows, same
 
 from cosim import cli, sweep
 from cosim import metrics as M
 from cosim.sweep import worker
 from cosim.sweep.spec import SpecError
 
-ROOT = Path(__file__).resolve().parents[2]
-FMU_DIR = ROOT / "build" / "fmus"
 METRICS = ["stopping_distance", "stopping_time", "slip_rms_error", "slip_mean_error", "overshoot",
            "settling_time", "torque_variation"]
 
@@ -61,14 +61,6 @@ def write(tmp_path, text, name="spec.toml"):
     return path
 
 
-def dask_tmp_dirs():
-    return set(Path(tempfile.gettempdir()).glob("abs-cosim-dask-*"))
-
-
-def same(a, b):
-    return (isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b)) or a == b
-
-
 def alone(plan, run):
     """The run through cosim.run.simulate on the system read as the CLI reads it."""
     from cosim.paths import SSP_SOURCES
@@ -79,14 +71,22 @@ def alone(plan, run):
         return simulate(system, plan.spec.algorithm, run.params, stop_time=plan.spec.stop_time)
 
 
+@pytest.fixture
+def tmp(tmp_path):
+    """A TMPDIR of the test's own (its left-over check sees no other sweep's folders)."""
+    with private_tmp(tmp_path / "tmp") as folder:
+        yield folder
+
+
 @pytest.fixture(scope="module")
 def swept(tmp_path_factory, fmus):
-    """The spec swept on a 2-worker LocalCluster."""
-    out = tmp_path_factory.mktemp("sweep") / "out"
-    spec_path = write(out.parent, SPEC)
-    before = dask_tmp_dirs()
-    summary = sweep.run_sweep(spec_path, out, workers=2, progress=False, fmu_dir=FMU_DIR)
-    return spec_path, out, summary, before
+    """The spec swept on a 2-worker LocalCluster; (spec, folder, summary, private TMPDIR)."""
+    base = tmp_path_factory.mktemp("sweep")
+    out = base / "out"
+    spec_path = write(base, SPEC)
+    with private_tmp(base / "tmp") as tmp:
+        summary = sweep.run_sweep(spec_path, out, workers=2, progress=False, fmu_dir=FMU_DIR)
+    return spec_path, out, summary, tmp
 
 
 def test_sweep_equals_runs_one_by_one(swept):
@@ -105,7 +105,7 @@ def test_sweep_equals_runs_one_by_one(swept):
             assert row["error"] == cli._one_line(result.error)
             assert "phi = 10 deg" in row["error"]
             continue
-        assert row["status"] == "ok" and result.error is None
+        assert row["status"] == "ok" and row["failure"] is None and result.error is None
         expected = M.compute(result.data).as_dict()
         for m in METRICS:
             assert same(row[m], expected[m]), (run.case, m, row[m], expected[m])
@@ -122,19 +122,15 @@ def test_failed_run_is_one_row_with_the_fmu_message(swept):
     _, out, summary, _ = swept
     failed = [r for r in sweep.read(out).to_pylist() if r["status"] == "failed"]
     assert summary.failed == 4 and len(failed) == 4 and {r["case"] for r in failed} == {"bad-phi"}
+    assert all(r["failure"] == "model" for r in failed) and summary.lost == 0
     assert all("sin(phi) - mu cos(phi)" in r["error"] and "\n" not in r["error"] for r in failed)
-    assert all(math.isnan(r["stopping_distance"]) for r in failed)
+    assert all(r[m] is None for r in failed for m in METRICS)       # null, not NaN
 
 
-def test_runs_batched_into_tasks_give_the_same_rows(swept, tmp_path):
+def test_runs_batched_into_tasks_give_the_same_rows(swept, tmp_path, tmp):
     spec_path, out, _, _ = swept
     batched = sweep.run_sweep(spec_path, tmp_path / "batched", workers=2, progress=False, fmu_dir=FMU_DIR, batch=5)
     assert batched.done == 12
-
-    def rows(folder):
-        return {r["run_id"]: {k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()
-                              if k not in ("worker", "wall_time")} for r in sweep.read(folder).to_pylist()}
-
     assert rows(tmp_path / "batched") == rows(out)
 
 
@@ -149,15 +145,16 @@ def test_summary_draws_lines_and_distributions(swept, capsys):
 
 
 def test_resume_into_the_same_folder_runs_nothing_twice(swept):
-    spec_path, out, _, before = swept
-    again = sweep.run_sweep(spec_path, out, workers=1, progress=False, fmu_dir=FMU_DIR)
-    assert (again.skipped, again.done) == (12, 0)
+    spec_path, out, _, tmp = swept
+    with private_tmp(tmp):
+        again = sweep.run_sweep(spec_path, out, workers=1, progress=False, fmu_dir=FMU_DIR)
+    assert (again.skipped, again.done, again.found_failed) == (12, 0, 4)
     ids = [r["run_id"] for r in sweep.read(out).to_pylist()]
     assert len(ids) == len(set(ids)) == 12
-    assert dask_tmp_dirs() <= before          # the local clusters' folders are gone
+    assert leftovers(tmp) == []          # the local clusters' folders are gone
 
 
-def test_a_stopped_sweep_resumes_with_the_missing_runs(tmp_path, fmus):
+def test_a_stopped_sweep_resumes_with_the_missing_runs(tmp_path, tmp, fmus):
     spec_path = write(tmp_path, spec_text(seeds=3, bad=False))
     out = tmp_path / "out"
 
@@ -178,7 +175,7 @@ def test_a_stopped_sweep_resumes_with_the_missing_runs(tmp_path, fmus):
 
 
 @pytest.mark.parametrize("workers", [2, 1])
-def test_a_killed_worker_costs_a_retry_not_a_run(tmp_path, fmus, workers):
+def test_a_killed_worker_costs_a_retry_not_a_run(tmp_path, tmp, fmus, workers):
     """With 2 workers the other one takes the runs; with 1 its nanny starts a new worker, which
     needs the sweep's FMUs and settings again (they died with the only worker that held them)."""
     spec_path = write(tmp_path, spec_text(stop_time=1.0, seeds=4, bad=False))
@@ -196,12 +193,12 @@ def test_a_killed_worker_costs_a_retry_not_a_run(tmp_path, fmus, workers):
 
     summary = sweep.run_sweep(spec_path, out, workers=workers, progress=kill_one, fmu_dir=FMU_DIR, on_start=started)
     assert pids.get("killed")
-    rows = sweep.read(out).to_pylist()
-    ids = [r["run_id"] for r in rows]
+    stored = sweep.read(out).to_pylist()
+    ids = [r["run_id"] for r in stored]
     assert summary.planned == 16 and len(ids) == len(set(ids)) == 16
-    assert all(r["status"] == "ok" for r in rows), [r["error"] for r in rows if r["status"] != "ok"]
-    assert any(r["worker"].endswith(f":{pids['killed']}") for r in rows)   # it ran some before it died
-    assert any(not r["worker"].endswith(f":{pids['killed']}") for r in rows)
+    assert all(r["status"] == "ok" for r in stored), [r["error"] for r in stored if r["status"] != "ok"]
+    assert any(r["worker"].endswith(f":{pids['killed']}") for r in stored)   # it ran some before it died
+    assert any(not r["worker"].endswith(f":{pids['killed']}") for r in stored)
 
 
 def test_reused_instances_equal_fresh_ones(tmp_path, fmus):
@@ -212,7 +209,7 @@ def test_reused_instances_equal_fresh_ones(tmp_path, fmus):
     context = plan.context()
     runs = [r for r in plan.runs if r.case != "bad-phi"]
     bad = next(r for r in plan.runs if r.case == "bad-phi")
-    tasks = [sweep._task(r) for r in runs]
+    tasks = [sweep.task(r) for r in runs]
     try:
         fresh = []
         for task in tasks:                      # every run on new instances
@@ -222,7 +219,7 @@ def test_reused_instances_equal_fresh_ones(tmp_path, fmus):
         made = worker.STATS["instantiations"]
         resets = worker.STATS["resets"]
         reused = [worker.run_task(context, t) for t in tasks]
-        worker.run_task(context, sweep._task(bad))            # a failed initialization in between
+        worker.run_task(context, sweep.task(bad))            # a failed initialization in between
         reused += [worker.run_task(context, t) for t in reversed(tasks)]
         reused_rows = reused[: len(tasks)] + list(reversed(reused[len(tasks):]))
     finally:
@@ -249,16 +246,15 @@ def test_reused_instances_equal_fresh_ones(tmp_path, fmus):
     ('"plant.slip" = [0.1]', "plant.slip is an output, not a parameter"),
     ('"heater.power" = [1.0]', "system 'gsmc-constant' has no component 'heater'"),
 ])
-def test_bad_spec_is_one_line_before_anything_runs(tmp_path, capsys, fmus, entry, message):
+def test_bad_spec_is_one_line_before_anything_runs(tmp_path, tmp, capsys, fmus, entry, message):
     spec_path = write(tmp_path, f'systems = ["gsmc-constant"]\n[vary]\n{entry}\n')
     out = tmp_path / "out"
-    before = dask_tmp_dirs()
     code = cli.main(["sweep", str(spec_path), "-o", str(out), "--quiet"])
     err = capsys.readouterr().err
     assert code == 2
     assert err.count("\n") == 1 and err.startswith("abs-cosim: error: ") and message in err, err
     assert str(spec_path) in err
-    assert not out.exists() and dask_tmp_dirs() == before
+    assert not out.exists() and list(tmp.iterdir()) == []        # no cluster was started
 
 
 def test_spec_errors_name_the_entry():
@@ -273,7 +269,7 @@ def test_spec_errors_name_the_entry():
 def test_latin_hypercube_sample_is_seeded_and_stratified():
     spec = sweep.parse('systems = ["pid-constant"]\n[sample]\nmethod = "lhs"\nn = 10\nseed = 3\n'
                        '[sample.params."controller.Kp"]\nlow = 100.0\nhigh = 200.0\n')
-    from cosim.sweep.spec import sample_points
+    from cosim.sweep.runs import sample_points
 
     a, b = sample_points(spec.sample), sample_points(spec.sample)
     assert a == b
@@ -291,61 +287,77 @@ def _children(pid):
         return []
 
 
-def _sigterm_when(cmd, ready, cwd, log, timeout=240):
-    """Start ``cmd`` (stderr into the file ``log``); once ``ready(stderr so far)`` holds and it has
-    child processes, SIGTERM it. Returns (exit code, stderr, children seen, children still alive
-    5 s after it exited, seconds from SIGTERM to exit)."""
+#: Runs the command line with one change: after ``STOP_AFTER`` progress updates (each one a run
+#: stored, or a report job done) the process sends itself ``STOP_SIGNAL``. The signal thus lands at a
+#: known point, while the loop is running and the workers are alive, whatever the machine's speed.
+DRIVER = """
+import os, signal, sys
+from cosim import cli
+from cosim.sweep import progress
+
+update, after, signum = progress.Progress.update, int(os.environ["STOP_AFTER"]), int(os.environ["STOP_SIGNAL"])
+
+def update_then_stop(self, *args, **kwargs):
+    update(self, *args, **kwargs)
+    self.stop_count = getattr(self, "stop_count", 0) + 1
+    if self.stop_count == after:
+        print("children:", " ".join(str(p.pid) for p in __import__("psutil").Process().children(recursive=True)),
+              file=sys.stderr, flush=True)
+        os.kill(os.getpid(), signum)
+
+if __name__ == "__main__":          # not in the worker processes, which import this file again
+    progress.Progress.update = update_then_stop
+    sys.exit(cli.main(sys.argv[1:]))
+"""
+
+
+def _stopped_at_a_known_point(args, tmp_path, after=3, signum=signal.SIGTERM, timeout=300):
+    """Run ``abs-cosim ARGS`` through DRIVER; returns (exit code, stderr, children seen when the
+    signal was sent, children still alive 5 s after the exit, seconds from the signal to the exit)."""
     import psutil
 
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    driver = tmp_path / "driver.py"
+    driver.write_text(DRIVER)
+    env = dict(os.environ, PYTHONPATH=str(ROOT), STOP_AFTER=str(after), STOP_SIGNAL=str(int(signum)))
     env.pop("DASK_SCHEDULER_ADDRESS", None)
-    with open(log, "w") as f:
-        proc = subprocess.Popen(cmd, cwd=cwd, env=env, stdout=subprocess.DEVNULL, stderr=f, text=True)
-    deadline = time.monotonic() + timeout
-    try:
-        while time.monotonic() < deadline and proc.poll() is None:
-            if ready(Path(log).read_text()) and len(_children(proc.pid)) >= 2:
-                break
-            time.sleep(0.1)
-        assert proc.poll() is None, f"finished before it could be stopped: {Path(log).read_text()}"
-        children = _children(proc.pid)
-        start = time.monotonic()
-        proc.send_signal(signal.SIGTERM)
-        proc.wait(timeout=60)
-        took = time.monotonic() - start
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    gone, alive = psutil.wait_procs(children, timeout=5)
-    return proc.returncode, Path(log).read_text(), children, alive, took
+    proc = subprocess.run([sys.executable, str(driver), *map(str, args)], cwd=ROOT, env=env, capture_output=True,
+                          text=True, timeout=timeout)
+    line = next((x for x in proc.stderr.splitlines() if x.startswith("children:")), "")
+    pids = [int(p) for p in line.split()[1:]]
+    alive = []
+    for pid in pids:
+        with contextlib.suppress(psutil.NoSuchProcess):
+            p = psutil.Process(pid)
+            with contextlib.suppress(psutil.TimeoutExpired):
+                p.wait(timeout=5)
+            if p.is_running() and p.status() != psutil.STATUS_ZOMBIE:
+                alive.append(pid)
+    return proc.returncode, proc.stderr, pids, alive
 
 
-def test_sigterm_stops_a_sweep_cleanly_and_it_resumes(tmp_path, fmus):
+def test_sigterm_stops_a_sweep_cleanly_and_it_resumes(tmp_path, tmp, fmus):
     spec_path = write(tmp_path, spec_text(stop_time=1.0, seeds=10, bad=False))
     out = tmp_path / "out"
-    before = dask_tmp_dirs()
-    cmd = [sys.executable, "-m", "cosim.cli", "sweep", str(spec_path), "-o", str(out)]
-    code, err, children, alive, took = _sigterm_when(cmd, lambda e: "runs/s" in e, ROOT,
-                                                       tmp_path / "stderr.txt")
-    assert code == 130, err
+    code, err, children, alive = _stopped_at_a_known_point(["sweep", spec_path, "-o", out], tmp_path)
+    assert code == 143, err                       # 128 + SIGTERM
     assert "interrupted" in err and "runs stored" in err
     assert children and not alive, f"{len(alive)} processes left running"
-    assert dask_tmp_dirs() <= before
+    assert leftovers(tmp) == []
     stored = sweep.stored_ids(out)
-    assert 1 <= len(stored) < 40
-    print(f"SIGTERM to exit: {took:.2f} s")
+    assert 3 <= len(stored) < 40                  # the 3 stored before the signal, and what finished with them
     rest = sweep.run_sweep(spec_path, out, workers=2, progress=False, fmu_dir=FMU_DIR)
     assert (rest.skipped, rest.done) == (len(stored), 40 - len(stored))
     ids = [r["run_id"] for r in sweep.read(out).to_pylist()]
     assert len(ids) == len(set(ids)) == 40
 
 
-def test_sigterm_leaves_no_report_workers(tmp_path, fmus):
+def test_sigterm_leaves_no_report_workers(tmp_path, tmp, fmus):
     out = tmp_path / "report"
-    cmd = [sys.executable, "-m", "cosim.cli", "report", "-o", str(out), "--quick", "--seeds", "2", "--jobs", "2"]
-    code, err, children, alive, _ = _sigterm_when(cmd, lambda e: "report [" in e, ROOT, tmp_path / "stderr.txt")
-    assert code == 130, err
-    assert children and not alive, f"{len(alive)} worker processes left running: {[p.pid for p in alive]}"
+    code, err, children, alive = _stopped_at_a_known_point(
+        ["report", "-o", out, "--quick", "--seeds", "2", "--jobs", "2"], tmp_path, after=2)
+    assert code in (130, 143), err
+    assert children and not alive, f"{len(alive)} worker processes left running: {alive}"
+    assert leftovers(tmp) == []
 
 
 def test_sweep_help_has_examples(capsys):
