@@ -341,8 +341,9 @@ def run_all(client, fn: Callable, items: Iterable[Any], args: tuple = (), window
                 continue
             future = next(flight.done)
             item = flight.pending.pop(future)
+            error: BaseException | None = None
             try:
-                result, error = future.result(), None
+                result = future.result()
             except CancelledError as gone:   # its scattered arguments went with a dead worker, or the scheduler
                 if client.status != "running" and lost(client):
                     raise ClusterError(f"lost the Dask scheduler at {_address(client)}") from None

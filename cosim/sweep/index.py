@@ -163,7 +163,8 @@ def compact(folder: Folder, writer: str, final: bool = False, index: Index | Non
     small = [p for p, n in sizes.items() if n < part_rows or p in stale]
     if len(small) < (2 if final else max_small) and not stale:
         return 0
-    removed, group, total, count = 0, [], 0, 0
+    removed, total, count = 0, 0, 0
+    group: list[str] = []
     token = f"{writer}-{uuid.uuid4().hex[:6]}"
     for path in small + [None]:
         rows = sizes.get(path, 0) - len(stale.get(path, ())) if path else 0

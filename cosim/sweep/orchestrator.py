@@ -151,8 +151,9 @@ class Sweep:
         self.stats: dict[str, Any] = {}
         self.context = plan.context()
         self.last_merge = time.monotonic()
-        self.store: Store | None = None
-        self.lock = None
+        self.store = Store(folder, schema(self.spec, plan.columns), rows=options["rows_per_part"],
+                           on_part=self.on_part)
+        self.lock: Any = None
 
     # -- the parts -------------------------------------------------------------------------------
     def batch_size(self) -> int:
@@ -171,7 +172,7 @@ class Sweep:
         self.last_merge = time.monotonic()
 
     def on_part(self) -> None:
-        if self.store is not None and self.store.count % 32 == 0:
+        if self.store.count % 32 == 0:
             self.merge()
 
     def lost_row(self, item: dict[str, Any], text: str) -> dict[str, Any]:
@@ -257,8 +258,6 @@ class Sweep:
         self.loop_start = 0.0
         with FolderLock(self.folder) as self.lock:
             self.folder.clean()
-            self.store = Store(self.folder, schema(self.spec, self.plan.columns), rows=self.o["rows_per_part"],
-                               on_part=self.on_part)
             index = Index.load(self.folder)
             self.backlog = Backlog(self.plan, index, self.o["retry_failed"])
             self.bar.done = self.backlog.skipped

@@ -109,7 +109,7 @@ class _Checker:
                                                      v.variability, v.unit, v.start) for v in md.modelVariables}
             self.descriptions.update({f"{comp}.{v.name}": v.description or "" for v in md.modelVariables})
             model = md.coSimulation.modelIdentifier if md.coSimulation else None
-            self.tables[comp] = tables.get(model, {})
+            self.tables[comp] = tables.get(model or "", {})
 
     def variable(self, where: str, name: str, causality: tuple[str, ...] = ("parameter",)):
         comp, var = name.split(".", 1)
@@ -246,7 +246,7 @@ def _system_plan(spec: Spec, case, fmu_dir: Path, fmus: dict) -> tuple[SystemPla
     return plan, missing, columns
 
 
-def make_plan(spec: Spec, fmu_dir: Path | None = None) -> Plan:
+def make_plan(spec: Spec, fmu_dir: str | Path | None = None) -> Plan:
     """Read every system of ``spec`` (building the FMUs if needed), check every value; the runs are
     made when asked for (``plan.runs``, a sequence of ``spec.size`` runs)."""
     from ..paths import FMU_DIR

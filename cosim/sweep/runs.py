@@ -82,7 +82,7 @@ class Runs(Sequence[Run]):
     def __len__(self) -> int:
         return len(self.cases) * self.per_case
 
-    def __getitem__(self, i):  # type: ignore[override]
+    def __getitem__(self, i):
         if isinstance(i, slice):
             return [self[k] for k in range(*i.indices(len(self)))]
         if i < 0:
@@ -114,12 +114,12 @@ class Runs(Sequence[Run]):
             columns[f.name] = v
             setting = f.setting(v)
             values.update({t: setting for t in f.targets if t not in case.skip})
-        if self.points is not None:
+        if spec.sample is not None and self.points is not None:
             point = _point(spec.sample, self.points[point_index])
             columns.update(point)
             values.update(point)
         seed = seeds[seed_index]
-        if seed is not None:
+        if seed is not None and spec.seed_parameter:
             columns["seed"] = seed
             values[spec.seed_parameter] = seed
         params = split(values)

@@ -124,7 +124,7 @@ class Linspace(Sequence[float]):
     def __len__(self) -> int:
         return self.num
 
-    def __getitem__(self, i):  # type: ignore[override]
+    def __getitem__(self, i):
         if isinstance(i, slice):
             return [self[k] for k in range(*i.indices(self.num))]
         if i < 0:
@@ -196,6 +196,10 @@ def _number(where: str, value: Any, integer: bool = False, positive: bool = Fals
     return value
 
 
+def _integer(where: str, value: Any) -> int:
+    return int(_number(where, value, integer=True))
+
+
 def _name(where: str, value: Any) -> str:
     if not isinstance(value, str) or value.count(".") < 1 or not all(value.split(".", 1)):
         raise _fail(where, f"{value!r} is not a component.variable name (e.g. plant.v0)")
@@ -223,7 +227,7 @@ def _values(where: str, entry: dict) -> Sequence[Any]:
         raise _fail(where, "expected values = [...] or start, stop and num")
     start = _number(where + ".start", entry["start"])
     stop = _number(where + ".stop", entry["stop"])
-    num = _number(where + ".num", entry["num"], integer=True)
+    num = _integer(where + ".num", entry["num"])
     if num < 0:
         raise _fail(where + ".num", f"{num} is not allowed: must be >= 1")
     if num > MAX_RUNS:
@@ -309,10 +313,10 @@ def _sample(entry: Any) -> Sample:
         raise _fail("sample.method", f"{method!r} is not known; choose one of {', '.join(SAMPLE_METHODS)}")
     if "n" not in entry:
         raise _fail("sample.n", "missing: the number of samples")
-    n = _number("sample.n", entry["n"], integer=True)
+    n = _integer("sample.n", entry["n"])
     if n < 1:
         raise _fail("sample.n", f"{n} is not allowed: the sample is empty (n must be >= 1)")
-    seed = _number("sample.seed", entry.get("seed", 0), integer=True)
+    seed = _integer("sample.seed", entry.get("seed", 0))
     params = entry.get("params")
     if not isinstance(params, dict) or not params:
         raise _fail("sample.params", "give at least one variable with low and high")
@@ -413,11 +417,11 @@ def _seeds(s: Any) -> tuple[str, Sequence[int]]:
     if "values" in s:
         if not isinstance(s["values"], list):
             raise _fail("seeds.values", f"{s['values']!r} is not a list of integers")
-        seeds = tuple(_number(f"seeds.values[{i}]", v, integer=True) for i, v in enumerate(s["values"]))
+        seeds = tuple(_integer(f"seeds.values[{i}]", v) for i, v in enumerate(s["values"]))
         _distinct("seeds.values", seeds)
     elif "count" in s:
-        count = _number("seeds.count", s["count"], integer=True)
-        start = _number("seeds.start", s.get("start", 0), integer=True)
+        count = _integer("seeds.count", s["count"])
+        start = _integer("seeds.start", s.get("start", 0))
         if count > MAX_RUNS:
             raise _fail("seeds.count", f"{count} is not allowed: a sweep plans at most {MAX_RUNS:,} runs")
         seeds = range(start, start + count)

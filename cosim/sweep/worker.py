@@ -6,7 +6,7 @@ Before every run but the first an instance is reset with fmi2Reset (:meth:`FmuSl
 pythonfmu implements by building the model object anew from its start values;
 ``tests/system/test_sweep.py`` checks that a run on reset instances equals, bit for bit, the same run
 on fresh ones. An instance that failed with fmi2Fatal cannot be reset: it is dropped (left
-allocated, as :meth:`FmuSlave.close` does) and the next run instantiates a fresh one.
+allocated, as :meth:`FmuSlave.close` does: its reset fails) and the next run instantiates a fresh one.
 
 **One FMU thread per process.** pythonfmu FMUs share the interpreter of the process that loads them,
 and the instances here are shared by every task of the process. A Dask worker started with the
@@ -48,7 +48,8 @@ STATS = {"runs": 0, "instantiations": 0, "resets": 0}
 FMU_THREAD_NAME = "abs-cosim-fmu"
 _THREAD: dict[str, ThreadPoolExecutor] = {}
 _THREAD_LOCK = threading.Lock()
-_PARTS = {"count": 0, "writer": ""}
+#: the parts this process stored (with ``write_to``): its writer name and how many
+_PARTS: dict[str, Any] = {"count": 0, "writer": ""}
 
 
 class WorkerMismatch(RuntimeError):
@@ -231,9 +232,6 @@ def _simulate(context: dict[str, Any], run: dict[str, Any], row: dict[str, Any])
     _USED.update((c, fp) for c, (_, fp) in plan.components.items())
     result = run_slaves(slaves, system, context["algorithm"], run["params"], stop_time=context["stop_time"],
                         step=context["step"], stop_when=context["stop_when"])
-    for comp, slave in slaves.items():
-        if getattr(slave, "_fatal", False):
-            _drop((comp, plan.components[comp][1]))
     row["steps"], row["stopped_by"] = result.steps, result.stopped_by
     if len(result.data):
         row["end_time"] = float(result.data["time"][-1])
