@@ -89,7 +89,7 @@ class Cluster:
         self.logs: list = []
         self.address = ""
 
-    def _spawn(self, name: str, cmd: list[str], **kw) -> subprocess.Popen:
+    def spawn(self, name: str, cmd: list[str], **kw) -> subprocess.Popen:
         log = open(self.folder / f"{name}.log", "w")
         self.logs.append(log)
         proc = subprocess.Popen(cmd, cwd=self.folder, env=kw.pop("env", env()), stdout=log, stderr=subprocess.STDOUT,
@@ -99,7 +99,7 @@ class Cluster:
 
     def start_scheduler(self) -> str:
         info = self.folder / f"scheduler-{len(self.procs)}.json"
-        self.scheduler = self._spawn("scheduler", [sys.executable, "-m", "distributed.cli.dask_scheduler", "--host",
+        self.scheduler = self.spawn("scheduler", [sys.executable, "-m", "distributed.cli.dask_scheduler", "--host",
                                                    "127.0.0.1", "--port", "0", "--no-dashboard", "--scheduler-file",
                                                    str(info)])
         deadline = time.monotonic() + 60
@@ -116,7 +116,7 @@ class Cluster:
         cmd = [sys.executable, "-m", "distributed.cli.dask_worker", self.address, "--nthreads", str(nthreads),
                "--nworkers", "1", "--no-dashboard", "--local-directory", str(self.folder / f"w{n}"),
                "--host", "127.0.0.1", *(extra or [])]
-        worker = self._spawn(name or f"worker{n}", cmd, **kw)
+        worker = self.spawn(name or f"worker{n}", cmd, **kw)
         self.workers.append(worker)
         return worker
 
@@ -134,3 +134,56 @@ class Cluster:
         stop(self.procs)
         for log in self.logs:
             log.close()
+
+
+#: Runs the command line with one change: after ``STOP_AFTER`` progress updates (each one a run
+#: stored, or a report job done) it sends ``STOP_SIGNAL`` to ``STOP_PID`` (default: itself). The
+#: signal thus lands at a known point, while the loop runs and the workers are alive, whatever the
+#: machine's speed; the line ``children: PID...`` on stderr lists this process's children then.
+DRIVER = """
+import os, signal, sys
+import psutil
+from cosim import cli
+from cosim.sweep import progress
+
+update = progress.Progress.update
+after, signum = int(os.environ["STOP_AFTER"]), int(os.environ["STOP_SIGNAL"])
+target = int(os.environ.get("STOP_PID") or os.getpid())
+
+def update_then_signal(self, *args, **kwargs):
+    update(self, *args, **kwargs)
+    self.stop_count = getattr(self, "stop_count", 0) + 1
+    if self.stop_count == after:
+        children = " ".join(str(p.pid) for p in psutil.Process().children(recursive=True))
+        print("children:", children, file=sys.stderr, flush=True)
+        os.kill(target, signum)
+
+if __name__ == "__main__":          # not in the worker processes, which import this file again
+    progress.Progress.update = update_then_signal
+    sys.exit(cli.main(sys.argv[1:]))
+"""
+
+
+def signalled_at_a_known_point(args, folder: Path, after: int = 3, signum: int = signal.SIGTERM,
+                               pid: int | None = None, timeout: float = 300):
+    """Run ``abs-cosim ARGS`` through DRIVER (signal ``signum`` to ``pid``, default the command
+    itself, after ``after`` progress updates). Returns (exit code, stderr, the children it had when
+    the signal was sent, those of them still alive 5 s after it exited)."""
+    import psutil
+
+    driver = folder / "driver.py"
+    driver.write_text(DRIVER)
+    extra = {"STOP_AFTER": str(after), "STOP_SIGNAL": str(int(signum)), "STOP_PID": str(pid or "")}
+    proc = subprocess.run([sys.executable, str(driver), *map(str, args)], cwd=ROOT, env=env(**extra),
+                          capture_output=True, text=True, timeout=timeout)
+    line = next((x for x in proc.stderr.splitlines() if x.startswith("children:")), "")
+    pids = [int(p) for p in line.split()[1:]]
+    alive = []
+    for child in pids:
+        with contextlib.suppress(psutil.NoSuchProcess):
+            p = psutil.Process(child)
+            with contextlib.suppress(psutil.TimeoutExpired):
+                p.wait(timeout=5)
+            if p.is_running() and p.status() != psutil.STATUS_ZOMBIE:
+                alive.append(child)
+    return proc.returncode, proc.stderr, pids, alive

@@ -369,10 +369,18 @@ def check_workers(client, expected: dict[str, str]) -> int:
     answers = client.run(identity, on_error="return")
     for address, answer in sorted(answers.items()):
         if isinstance(answer, BaseException):
-            raise WorkerMismatch(f"worker {address} cannot run abs-cosim ({type(answer).__name__}: "
-                                 f"{' '.join(str(answer).split())}): install abs-cosim=={expected['version']} "
-                                 f"there, the same as this client")
+            raise WorkerMismatch(f"worker {address} cannot run abs-cosim ({_reason(answer)}): install "
+                                 f"abs-cosim=={expected['version']} there, the same as this client")
         problem = mismatch(answer, expected, f"worker {address}")
         if problem:
             raise WorkerMismatch(problem)
     return len(answers)
+
+
+def _reason(error: BaseException) -> str:
+    """A worker's error in one line; a missing module named as Python names it (Dask wraps it)."""
+    import re
+
+    text = " ".join(str(error).split())
+    missing = re.search(r"No module named '[^']+'", text)
+    return f"ModuleNotFoundError: {missing.group(0)}" if missing else f"{type(error).__name__}: {text}"

@@ -79,8 +79,9 @@ class FolderLock:
                 owner = {}
             os.close(fd)
             raise _busy(self.folder, owner) from None
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, json.dumps(self.owner).encode(), 0)
+        with contextlib.suppress(OSError):        # who holds it only makes the message better: a full
+            os.ftruncate(fd, 0)                    # disk must not stop the sweep here (its first part will)
+            os.pwrite(fd, json.dumps(self.owner).encode(), 0)
         self.fd = fd
 
     def _read(self) -> dict:

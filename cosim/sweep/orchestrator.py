@@ -271,8 +271,10 @@ class Sweep:
                         self.loop(client)
             except KeyboardInterrupt:
                 interrupted = True
-            except (ClusterError, WorkerMismatch, OSError) as failure:
+            except (ClusterError, WorkerMismatch) as failure:
                 error = " ".join(str(failure).split()) or type(failure).__name__
+            except OSError as failure:              # the client's own writes (a full output disk)
+                error = f"cannot write the results into {self.folder}: {' '.join(str(failure).split())}"
             finally:
                 loop_end = time.perf_counter()
                 error = self.close(error, bool(index.stale))

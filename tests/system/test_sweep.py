@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from sweep_support import FMU_DIR, ROOT, leftovers, private_tmp, rows, same
+from sweep_support import FMU_DIR, ROOT, leftovers, private_tmp, rows, same, signalled_at_a_known_point
 
 from cosim import cli, sweep
 from cosim import metrics as M
@@ -278,67 +278,10 @@ def test_latin_hypercube_sample_is_seeded_and_stratified():
     assert strata == list(range(10))
 
 
-def _children(pid):
-    import psutil
-
-    try:
-        return psutil.Process(pid).children(recursive=True)
-    except psutil.NoSuchProcess:
-        return []
-
-
-#: Runs the command line with one change: after ``STOP_AFTER`` progress updates (each one a run
-#: stored, or a report job done) the process sends itself ``STOP_SIGNAL``. The signal thus lands at a
-#: known point, while the loop is running and the workers are alive, whatever the machine's speed.
-DRIVER = """
-import os, signal, sys
-from cosim import cli
-from cosim.sweep import progress
-
-update, after, signum = progress.Progress.update, int(os.environ["STOP_AFTER"]), int(os.environ["STOP_SIGNAL"])
-
-def update_then_stop(self, *args, **kwargs):
-    update(self, *args, **kwargs)
-    self.stop_count = getattr(self, "stop_count", 0) + 1
-    if self.stop_count == after:
-        print("children:", " ".join(str(p.pid) for p in __import__("psutil").Process().children(recursive=True)),
-              file=sys.stderr, flush=True)
-        os.kill(os.getpid(), signum)
-
-if __name__ == "__main__":          # not in the worker processes, which import this file again
-    progress.Progress.update = update_then_stop
-    sys.exit(cli.main(sys.argv[1:]))
-"""
-
-
-def _stopped_at_a_known_point(args, tmp_path, after=3, signum=signal.SIGTERM, timeout=300):
-    """Run ``abs-cosim ARGS`` through DRIVER; returns (exit code, stderr, children seen when the
-    signal was sent, children still alive 5 s after the exit, seconds from the signal to the exit)."""
-    import psutil
-
-    driver = tmp_path / "driver.py"
-    driver.write_text(DRIVER)
-    env = dict(os.environ, PYTHONPATH=str(ROOT), STOP_AFTER=str(after), STOP_SIGNAL=str(int(signum)))
-    env.pop("DASK_SCHEDULER_ADDRESS", None)
-    proc = subprocess.run([sys.executable, str(driver), *map(str, args)], cwd=ROOT, env=env, capture_output=True,
-                          text=True, timeout=timeout)
-    line = next((x for x in proc.stderr.splitlines() if x.startswith("children:")), "")
-    pids = [int(p) for p in line.split()[1:]]
-    alive = []
-    for pid in pids:
-        with contextlib.suppress(psutil.NoSuchProcess):
-            p = psutil.Process(pid)
-            with contextlib.suppress(psutil.TimeoutExpired):
-                p.wait(timeout=5)
-            if p.is_running() and p.status() != psutil.STATUS_ZOMBIE:
-                alive.append(pid)
-    return proc.returncode, proc.stderr, pids, alive
-
-
 def test_sigterm_stops_a_sweep_cleanly_and_it_resumes(tmp_path, tmp, fmus):
     spec_path = write(tmp_path, spec_text(stop_time=1.0, seeds=10, bad=False))
     out = tmp_path / "out"
-    code, err, children, alive = _stopped_at_a_known_point(["sweep", spec_path, "-o", out], tmp_path)
+    code, err, children, alive = signalled_at_a_known_point(["sweep", spec_path, "-o", out], tmp_path)
     assert code == 143, err                       # 128 + SIGTERM
     assert "interrupted" in err and "runs stored" in err
     assert children and not alive, f"{len(alive)} processes left running"
@@ -353,7 +296,7 @@ def test_sigterm_stops_a_sweep_cleanly_and_it_resumes(tmp_path, tmp, fmus):
 
 def test_sigterm_leaves_no_report_workers(tmp_path, tmp, fmus):
     out = tmp_path / "report"
-    code, err, children, alive = _stopped_at_a_known_point(
+    code, err, children, alive = signalled_at_a_known_point(
         ["report", "-o", out, "--quick", "--seeds", "2", "--jobs", "2"], tmp_path, after=2)
     assert code in (130, 143), err
     assert children and not alive, f"{len(alive)} worker processes left running: {alive}"

@@ -1,0 +1,162 @@
+"""Sweep specs, their lazy runs, the resume index, the merging of parts and the folder lock, without
+an FMU (cosim.sweep.spec, .runs, .index, .store, .lock).
+
+Expected values: counts are products of the spec's sizes; a run made from its index equals the same
+run met by iterating (the order cases x grid x sample x seeds); rows written through the store are
+read back by the index with the state their status and failure give (ok over failed over lost).
+"""
+import json
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+from cosim import sweep
+from cosim.sweep import index as ix
+from cosim.sweep.lock import FolderBusy, FolderLock
+from cosim.sweep.runs import CaseRuns, Runs
+from cosim.sweep.spec import MAX_RUNS, SpecError
+from cosim.sweep.store import Folder, Store, schema
+
+BASE = 'systems = ["pid-constant", "gsmc-constant"]\n'
+
+
+@pytest.mark.parametrize("body, message", [
+    ('[vary."plant.v0"]\nstart = 1.0\nstop = 20.0\nnum = 1_000_000_000\n', "vary.plant.v0.num: 1000000000 is not"),
+    ('[vary]\n"plant.v0" = { start = 1.0, stop = 20.0, num = 1000 }\n"plant.phi" = { start = 20.0, stop = 40.0, '
+     'num = 1000 }\n"controller.Kp" = { start = 1.0, stop = 2.0, num = 1000 }\n',
+     "the spec plans 2,000,000,000 runs (2 systems x 1,000 plant.v0 x 1,000 plant.phi x 1,000 controller.Kp)"),
+    ('[seeds]\ncount = 1_000_000_000\n', "seeds.count: 1000000000 is not allowed: a sweep plans at most"),
+    ('[seeds]\ncount = 1e9\n', "seeds.count: 1000000000.0 is not an integer"),
+    ('[sample]\nn = 6_000_000\n[sample.params."controller.Kp"]\nlow = 1.0\nhigh = 2.0\n', "plans 12,000,000 runs"),
+])
+def test_a_spec_beyond_the_cap_is_refused_before_a_run_is_made(body, message):
+    with pytest.raises(SpecError) as refused:
+        sweep.parse(BASE + body, "big.toml")
+    text = str(refused.value)
+    assert message in text and text.startswith("big.toml: ") and "\n" not in text, text
+    assert f"{MAX_RUNS:,}" in text or "not an integer" in text
+
+
+@pytest.mark.parametrize("body, message", [
+    ('[vary]\n"plant.v0" = [10.0, 20.0, 10.0]\n', "vary.plant.v0.values: 10.0 is given twice"),
+    ('[seeds]\nvalues = [1, 2, 1]\n', "seeds.values: 1 is given twice"),
+    ('[vary."plant.v0"]\nstart = 5.0\nstop = 5.0\nnum = 3\n', "every value would be the same run"),
+    ('[vary."plant.v0"]\nvalues = [10.0]\nunit = "mph"\n', "vary.plant.v0.unit: 'mph' is not known; known: km/h"),
+    ('[vary."plant.v0"]\nvalues = [10.0]\nunit = "km/h"\nscale = 2.0\n', "give unit or scale, not both"),
+])
+def test_identical_runs_and_unknown_units_are_refused(body, message):
+    with pytest.raises(SpecError, match=message):
+        sweep.parse(BASE + body)
+
+
+def _runs(spec_text):
+    spec = sweep.parse(spec_text)
+    cases = [CaseRuns(c.label, c.system, f"{k:064x}", {**spec.fixed, **c.params}) for k, c in enumerate(spec.cases)]
+    return spec, Runs(spec, cases)
+
+
+def test_a_run_made_from_its_index_is_the_run_met_by_iterating():
+    spec, runs = _runs(BASE + '[vary.road]\nvalues = ["dry", "ice"]\nset = ["plant.road"]\n'
+                       '[vary."plant.v0"]\nstart = 20.0\nstop = 120.0\nnum = 6\nunit = "km/h"\n'
+                       '[sample]\nn = 3\nseed = 1\n[sample.params."controller.Kp"]\nlow = 1.0\nhigh = 2.0\n'
+                       '[seeds]\ncount = 2\n')
+    assert len(runs) == spec.size == 2 * 2 * 6 * 3 * 2
+    listed = list(runs)
+    assert [runs[i] for i in range(len(runs))] == listed and runs[-1] == listed[-1]
+    assert len({r.run_id for r in listed}) == len(listed)
+    first = listed[0]
+    assert (first.case, first.columns["road"], first.columns["plant.v0"], first.columns["seed"]) == \
+        ("pid-constant", "dry", 20.0, 0)
+    assert first.params["plant"]["v0"] == 20.0 / 3.6       # km/h as written; the FMU gets m/s
+    assert listed[1].columns["seed"] == 1 and listed[2].columns["controller.Kp"] != first.columns["controller.Kp"]
+    assert listed[len(listed) // 2].case == "gsmc-constant"
+
+
+def test_a_plan_of_ten_million_runs_is_counted_not_listed():
+    spec, runs = _runs(BASE + '[vary."plant.v0"]\nstart = 1.0\nstop = 20.0\nnum = 5000\n[seeds]\ncount = 1000\n')
+    assert len(runs) == MAX_RUNS
+    last = runs[MAX_RUNS - 1]
+    assert (last.case, last.columns) == ("gsmc-constant", {"plant.v0": 20.0, "seed": 999})
+
+
+def _row(run_id, status="ok", failure=None, metric=1.0):
+    return {"run_id": run_id, "case": "c", "system": "s", "status": status, "failure": failure,
+            "error": None if status == "ok" else "why", "steps": 3, "end_time": 0.003,
+            "stopping_distance": metric, "fingerprint": "{}", "worker": "w", "wall_time": 0.1}
+
+
+def _folder(tmp_path, batches):
+    spec = sweep.parse('systems = ["pid-constant"]\nmetrics = ["stopping_distance"]\n')
+    folder = Folder(tmp_path / "out")
+    folder.make()
+    store = Store(folder, schema(spec), rows=10**6)
+    for batch in batches:
+        for row in batch:
+            store.add(row)
+        store.flush()
+    return folder
+
+
+ID = [f"{k:024x}" for k in range(1, 8)]
+
+
+def test_the_index_counts_each_run_by_its_best_row(tmp_path):
+    folder = _folder(tmp_path, [[_row(ID[0]), _row(ID[1], "failed", "model"), _row(ID[2], "failed", "infrastructure")],
+                                [_row(ID[2], metric=2.0), _row(ID[3], "failed", "infrastructure")]])
+    index = ix.Index.load(folder)
+    assert list(index.lookup([ID[0], ID[1], ID[2], ID[3], ID[4]])) == [ix.OK, ix.FAILED, ix.OK, ix.LOST, -1]
+    assert (len(index), index.rows, index.count(ix.LOST)) == (4, 5, 1)
+    assert [len(v) for v in index.stale.values()] == [1]     # ID[2]'s lost row, superseded by its ok row
+    table = sweep.read(folder.location)
+    assert sorted(table.column("run_id").to_pylist()) == ID[:4]
+    assert dict(zip(table.column("run_id").to_pylist(), table.column("stopping_distance").to_pylist()))[ID[2]] == 2.0
+
+
+def test_merging_leaves_few_parts_and_every_run_once(tmp_path):
+    batches = [[_row(ID[k % 7], "failed", "infrastructure")] for k in range(3)] + [[_row(i)] for i in ID]
+    folder = _folder(tmp_path, batches)
+    assert len(folder.parts()) == 10
+    assert ix.compact(folder, "t", final=False) == 0                     # fewer than MAX_SMALL_PARTS
+    removed = ix.compact(folder, "t", final=True, index=ix.Index.load(folder))
+    assert removed == 10 and len(folder.parts()) == 1
+    direct = pq.read_table(tmp_path / "out" / "runs")
+    assert sorted(direct.column("run_id").to_pylist()) == ID and set(direct.column("status").to_pylist()) == {"ok"}
+    assert direct.schema.field("stopping_distance").metadata[b"unit"] == b"m"
+
+
+def test_nan_is_stored_as_null(tmp_path):
+    folder = _folder(tmp_path, [[_row(ID[0], metric=float("nan")), _row(ID[1], "failed", "model", metric=None)]])
+    table = sweep.read(folder.location)
+    assert table.column("stopping_distance").null_count == 2
+    assert json.loads(table.schema.metadata[b"abs_cosim"])["units"].startswith("SI")
+
+
+def test_one_sweep_at_a_time_per_folder(tmp_path):
+    folder = Folder(tmp_path)
+    with FolderLock(folder):
+        with pytest.raises(FolderBusy, match=r"is being written by another sweep \(pid \d+ on "):
+            with FolderLock(Folder(tmp_path)):
+                pass
+    with FolderLock(folder):            # released: taken again
+        pass
+
+
+def test_a_lease_on_an_object_store_is_taken_over_when_it_expires(monkeypatch):
+    from cosim.sweep import lock
+
+    folder = Folder("memory://abs-cosim-lease-test")
+    folder.make()
+    first = FolderLock(folder).__enter__()
+    with pytest.raises(FolderBusy):
+        FolderLock(folder).__enter__()
+    monkeypatch.setattr(lock.time, "time", lambda: 1e12)           # long after its expiry: a crashed sweep
+    second = FolderLock(folder).__enter__()
+    assert json.loads(folder.read_text(lock.LOCK_FILE))["token"] == second.owner["token"] != first.owner["token"]
+    second.__exit__(None, None, None)
+    assert not folder.exists(lock.LOCK_FILE)
+
+
+def test_keys_from_arrow_buffers_equal_keys_from_strings():
+    column = pa.chunked_array([pa.array(ID[:3]), pa.array(ID[3:]).slice(1)])
+    assert list(ix.keys(column)) == list(ix.keys(ID[:3] + ID[4:]))
