@@ -125,21 +125,32 @@ def test_small_parts_are_merged_and_a_part_is_never_half_written(tmp_path, fmus)
 
 def test_two_sweeps_into_one_folder_store_every_run_once(tmp_path, fmus):
     spec, out = write(tmp_path, stop_time=1.0, seeds=10), tmp_path / "out"
-    first = cli("sweep", spec, "-o", out, "--workers", "1")
+    logs = [open(tmp_path / f"sweep{n}.err", "w+") for n in (1, 2)]
+    command = [sys.executable, "-m", "cosim.cli", "sweep", str(spec), "-o", str(out), "--workers", "1"]
+    first = subprocess.Popen(command, cwd=ROOT, env=env(), stdout=subprocess.DEVNULL, stderr=logs[0])
     deadline = time.monotonic() + 300
-    while not (out / ".lock").exists() or str(first.pid) not in (out / ".lock").read_text():
-        assert first.poll() is None and time.monotonic() < deadline, first.communicate()
+    while "runs/s" not in (tmp_path / "sweep1.err").read_text():          # the first one is running
+        assert first.poll() is None and time.monotonic() < deadline, (tmp_path / "sweep1.err").read_text()
         time.sleep(0.1)
-    second = cli("sweep", spec, "-o", out, "--workers", "1")
-    errs = [p.communicate(timeout=600)[1] for p in (first, second)]
-    codes = [first.returncode, second.returncode]
+    second = subprocess.Popen(command, cwd=ROOT, env=env(), stdout=subprocess.DEVNULL, stderr=logs[1])
+    codes = [p.wait(timeout=600) for p in (first, second)]
+    errs = [(tmp_path / f"sweep{n}.err").read_text() for n in (1, 2)]
+    for log in logs:
+        log.close()
     assert codes[0] == 1, errs[0]                              # done; 20 of its runs failed (phi = 10 deg)
     if codes[1] == 3:                                          # refused while the first one wrote
         assert f"is being written by another sweep (pid {first.pid} on " in errs[1]
     else:                                                      # or it came after, with nothing left to do
         assert codes[1] == 1 and "40 already in" in errs[1] and "0 to do" in errs[1], errs[1]
-    ids = sorted(sweep.stored_ids(out))
-    assert len(ids) == len(set(ids)) == 40 and len(sweep.read(out)) == 40
+    ids = sweep.read(out).column("run_id").to_pylist()
+    assert len(ids) == len(set(ids)) == 40
+    assert len(pandas_rows(out)) == 40                         # as a reader of the folder sees it
+
+
+def pandas_rows(out):
+    import pandas
+
+    return pandas.read_parquet(out / "runs")
 
 
 def test_a_folder_held_by_another_sweep_is_refused_before_anything_runs(tmp_path, fmus):
