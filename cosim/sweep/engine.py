@@ -102,10 +102,14 @@ def _sigterm_ignored() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
+#: Loggers that report the loss of workers (and of the scattered sweep context) as errors.
+_LOSS_LOGGERS = ("distributed.scheduler", "distributed.nanny", "distributed.worker", "distributed.core")
+
+
 def _kill_local_workers(local) -> None:
-    """SIGKILL the worker processes of our own LocalCluster (their runs are lost, their rows not)."""
-    # the scheduler would log the loss of the scattered sweep context as an error: it is intended here
-    for name in ("distributed.scheduler", "distributed.nanny", "distributed.worker", "distributed.core"):
+    """SIGKILL the worker processes of our own LocalCluster (their runs are lost, their rows not).
+    The scheduler's complaints about it are silenced until the cluster is closed (intended here)."""
+    for name in _LOSS_LOGGERS:
         logging.getLogger(name).setLevel(logging.CRITICAL)
     from distributed.core import Status
 
@@ -121,16 +125,18 @@ def _kill_local_workers(local) -> None:
 
 @contextlib.contextmanager
 def cluster(workers: int | None = None, scheduler: str | None = None, dashboard: bool = True,
-            quiet: bool = True) -> Iterator[Any]:
+            quiet: bool = True, linger: bool = True) -> Iterator[Any]:
     """A ``distributed.Client``: on ``scheduler`` (or $DASK_SCHEDULER_ADDRESS) if given, else on a
-    LocalCluster of ``workers`` processes (default: the number of CPUs) with one thread each."""
+    LocalCluster of ``workers`` processes (default: the number of CPUs) with one thread each.
+    ``linger`` False stops a local cluster's workers at once when the block ends (the caller has
+    every result it needs): no second of waiting for them to shut down gracefully."""
     address = scheduler or os.environ.get(ENV_SCHEDULER) or None
     with stop_on_signals():
         if address:
             with _remote(address) as client:
                 yield client
         else:
-            with _local(workers, dashboard, logging.WARNING if quiet else logging.INFO) as client:
+            with _local(workers, dashboard, logging.WARNING if quiet else logging.INFO, linger) as client:
                 yield client
 
 
@@ -170,7 +176,7 @@ def _start_local(workers: int | None, dashboard: bool, level: int, tmp: str):
 
 
 @contextlib.contextmanager
-def _local(workers: int | None, dashboard: bool, level: int) -> Iterator[Any]:
+def _local(workers: int | None, dashboard: bool, level: int, linger: bool = True) -> Iterator[Any]:
     import dask
     from distributed import Client
 
@@ -180,7 +186,8 @@ def _local(workers: int | None, dashboard: bool, level: int) -> Iterator[Any]:
     except OSError as error:
         raise ClusterError(f"cannot make the local cluster's folder in {tempfile.gettempdir()}: {error}") from None
     local = client = None
-    interrupted = False
+    at_once = False
+    levels = {name: logging.getLogger(name).level for name in _LOSS_LOGGERS}
     try:
         # the nannies hand this configuration to every worker they start
         stack.enter_context(dask.config.set(LOCAL_CONFIG))
@@ -190,26 +197,29 @@ def _local(workers: int | None, dashboard: bool, level: int) -> Iterator[Any]:
         local = _start_local(workers, dashboard, level, tmp)
         client = Client(local)
         yield client
+        at_once = not linger                   # done: stop the workers the quick way
     except BaseException:
-        interrupted = True
+        at_once = True                         # an interrupt or an error: stop them now
         raise
     finally:
         with _sigterm_ignored():           # a second SIGTERM must not cut the cleanup short
-            if interrupted and local is not None:
+            if at_once and local is not None:
                 _kill_local_workers(local)
-            # after an interrupt the workers are dead already: do not wait seconds for the
-            # scheduler and the nannies to agree on it (their threads end with this process)
-            wait = 0.5 if interrupted else 10
+            # once the workers are dead, do not wait seconds for the scheduler and the nannies to
+            # agree on it (their threads end with this process)
+            wait = 0.5 if at_once else 10
             with contextlib.suppress(Exception):
                 if client is not None:
                     client.close(timeout=wait)
             with contextlib.suppress(Exception):
                 if local is not None:
                     local.close(timeout=wait)
-            if interrupted and local is not None:
+            if at_once and local is not None:
                 local.shutdown_on_close = False     # nor at exit (distributed's atexit waits 10 s)
             stack.close()
             shutil.rmtree(tmp, ignore_errors=True)
+            for name, level in levels.items():
+                logging.getLogger(name).setLevel(level)
 
 
 def worker_count(client) -> int:

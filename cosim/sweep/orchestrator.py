@@ -102,7 +102,7 @@ class Backlog:
         todo = np.zeros(len(runs), bool)
         self.found_failed = self.found_lost = 0
         for start in range(0, len(runs), CHUNK):
-            ids = [runs[i].run_id for i in range(start, min(start + CHUNK, len(runs)))]
+            ids = list(runs.keys(start, min(start + CHUNK, len(runs))))
             state = index.lookup(ids)
             self.found_failed += int(np.count_nonzero(state == FAILED))
             self.found_lost += int(np.count_nonzero(state == LOST))
@@ -264,7 +264,8 @@ class Sweep:
             self.bar.message(self.opening(index))
             try:
                 if self.backlog:
-                    with cluster(self.o["workers"], self.o["scheduler"], dashboard=self.o["dashboard"]) as client:
+                    with cluster(self.o["workers"], self.o["scheduler"], dashboard=self.o["dashboard"],
+                                 linger=False) as client:
                         link = client.dashboard_link if self.o["dashboard"] else None
                         if link:
                             self.bar.message(f"Dask dashboard: {link}")

@@ -69,6 +69,76 @@ class CaseRuns:
     skip: frozenset = frozenset()              # optional targets its system does not have
 
 
+def as_json(value: Any) -> str:
+    """``json.dumps(value, default=repr)`` of one parameter value, without json's machinery."""
+    if isinstance(value, str):
+        return _string(value)
+    if value is None or value is True or value is False:
+        return {None: "null", True: "true", False: "false"}[value]
+    if isinstance(value, int):
+        return int.__repr__(value)
+    if isinstance(value, float):
+        return float.__repr__(value) if math.isfinite(value) else json.dumps(value)
+    return _string(repr(value))
+
+
+def _string(text: str) -> str:
+    from json.encoder import encode_basestring_ascii
+
+    return encode_basestring_ascii(text)
+
+
+class _KeyText:
+    """The JSON of one case's run parameters (``json.dumps(params, sort_keys=True)``, which
+    :func:`run_key` hashes) from a template: the constant parts written once, the varied values
+    filled in per run. Planning a million runs spends its time here, so no dict is made per run."""
+
+    def __init__(self, spec: Spec, case: CaseRuns):
+        source: dict[str, tuple] = {name: ("value", as_json(v)) for name, v in case.base.items()}
+        for k, f in enumerate(spec.factors):
+            source.update({t: ("factor", k) for t in f.targets if t not in case.skip})
+        source.update({name: ("point", name) for name in (spec.sample.bounds if spec.sample else ())})
+        if spec.seed_parameter and spec.seeds:
+            source[spec.seed_parameter] = ("seed", None)
+        self.pieces: list = []            # literal text, or (kind, argument) to fill in
+        comps: dict[str, dict[str, tuple]] = {}
+        for name, where in source.items():
+            comp, var = name.split(".", 1)
+            comps.setdefault(comp, {})[var] = where
+        text = "{"
+        for n, comp in enumerate(sorted(comps)):
+            text += (", " if n else "") + _string(comp) + ": {"
+            for m, var in enumerate(sorted(comps[comp])):
+                text += (", " if m else "") + _string(var) + ": "
+                kind, arg = comps[comp][var]
+                if kind == "value":
+                    text += arg
+                else:
+                    self.pieces += [text, (kind, arg)]
+                    text = ""
+            text += "}"
+        self.pieces.append(text + "}")
+
+    def halves(self, settings: list, point: dict[str, Any]) -> tuple[str, str | None]:
+        """The text before the seed's value and after it (None: no seed), every other value filled in."""
+        out: list[str] = []
+        before = None
+        for piece in self.pieces:
+            if isinstance(piece, str):
+                out.append(piece)
+            elif piece[0] == "factor":
+                out.append(as_json(settings[piece[1]]))
+            elif piece[0] == "point":
+                out.append(as_json(point[piece[1]]))
+            else:
+                before, out = "".join(out), []
+        return (before, "".join(out)) if before is not None else ("".join(out), None)
+
+    def fill(self, settings: list, point: dict[str, Any], seed: Any) -> str:
+        before, after = self.halves(settings, point)
+        return before if after is None else before + as_json(seed) + after
+
+
 class Runs(Sequence[Run]):
     """Every run of ``spec`` (cases x grid x sample x seeds), each made from its index."""
 
@@ -78,6 +148,7 @@ class Runs(Sequence[Run]):
         self.points = _unit_sample(spec.sample) if spec.sample else None
         self.sizes = [len(f.values) for f in spec.factors]
         self.per_case = math.prod(self.sizes) * (spec.sample.n if spec.sample else 1) * (len(spec.seeds) or 1)
+        self.texts = [_KeyText(spec, case) for case in self.cases]
 
     def __len__(self) -> int:
         return len(self.cases) * self.per_case
@@ -95,35 +166,68 @@ class Runs(Sequence[Run]):
         for i in range(len(self)):
             yield self._make(i)
 
-    def _make(self, i: int) -> Run:
+    def _where(self, i: int) -> tuple[int, list, dict[str, Any], Any]:
+        """Run ``i`` as (case index, its factors' values, its sample point, its seed)."""
         spec = self.spec
         seeds = spec.seeds or (None,)
         i, seed_index = divmod(i, len(seeds))
-        point_index = 0
-        if spec.sample:
+        point: dict[str, Any] = {}
+        if spec.sample is not None and self.points is not None:
             i, point_index = divmod(i, spec.sample.n)
+            point = _point(spec.sample, self.points[point_index])
         combo = []
         for size in reversed(self.sizes):
             i, k = divmod(i, size)
             combo.append(k)
-        case = self.cases[i]
+        values = [f.values[k] for f, k in zip(spec.factors, reversed(combo))]
+        return i, values, point, seeds[seed_index]
+
+    def keys(self, start: int, stop: int) -> Iterator[str]:
+        """The run keys of runs ``start`` .. ``stop - 1``: the text around the seed is made once per
+        point of the grid and sample, then only the seed changes (the resume pass over the plan)."""
+        seeds = self.spec.seeds or (None,)
+        i = start
+        while i < stop:
+            c, values, point, _ = self._where(i)
+            before, after = self.texts[c].halves([f.setting(v) for f, v in zip(self.spec.factors, values)], point)
+            first = i % len(seeds)
+            count = min(stop - i, len(seeds) - first)
+            digest = self.cases[c].digest + before
+            if after is None:
+                yield from (_hash(digest, "") for _ in range(count))
+            else:
+                for seed in seeds[first:first + count]:
+                    yield _hash(digest, as_json(seed) + after)
+            i += count
+
+    def key(self, i: int) -> str:
+        """The run key of run ``i`` (what :meth:`_make` gives it, without making the run)."""
+        c, values, point, seed = self._where(i)
+        settings = [f.setting(v) for f, v in zip(self.spec.factors, values)]
+        return _hash(self.cases[c].digest, self.texts[c].fill(settings, point, seed))
+
+    def _make(self, i: int) -> Run:
+        spec = self.spec
+        c, values, point, seed = self._where(i)
+        case = self.cases[c]
         columns: dict[str, Any] = {}
-        values = dict(case.base)
-        for f, k in zip(spec.factors, reversed(combo)):
-            v = f.values[k]
+        params = dict(case.base)
+        settings = []
+        for f, v in zip(spec.factors, values):
             columns[f.name] = v
-            setting = f.setting(v)
-            values.update({t: setting for t in f.targets if t not in case.skip})
-        if spec.sample is not None and self.points is not None:
-            point = _point(spec.sample, self.points[point_index])
-            columns.update(point)
-            values.update(point)
-        seed = seeds[seed_index]
+            settings.append(f.setting(v))
+            params.update({t: settings[-1] for t in f.targets if t not in case.skip})
+        columns.update(point)
+        params.update(point)
         if seed is not None and spec.seed_parameter:
             columns["seed"] = seed
-            values[spec.seed_parameter] = seed
-        params = split(values)
-        return Run(run_key(case.digest, params), case.label, case.system, columns, params)
+            params[spec.seed_parameter] = seed
+        key = _hash(case.digest, self.texts[c].fill(settings, point, seed))
+        return Run(key, case.label, case.system, columns, split(params))
+
+
+def _hash(digest: str, text: str) -> str:
+    return hashlib.sha256((digest + text).encode()).hexdigest()[:24]
 
 
 def split(params: dict[str, Any]) -> dict[str, dict[str, Any]]:

@@ -160,3 +160,26 @@ def test_a_lease_on_an_object_store_is_taken_over_when_it_expires(monkeypatch):
 def test_keys_from_arrow_buffers_equal_keys_from_strings():
     column = pa.chunked_array([pa.array(ID[:3]), pa.array(ID[3:]).slice(1)])
     assert list(ix.keys(column)) == list(ix.keys(ID[:3] + ID[4:]))
+
+
+def test_the_fast_run_key_is_the_hash_of_the_parameters_json():
+    """Runs.key fills a template per case; it must equal run_key, the SHA-256 of json.dumps of the
+    run's parameters (sorted keys), for every kind of value and every source of a value."""
+    from cosim.sweep.runs import run_key
+
+    spec, runs = _runs('systems = ["pid-constant", { system = "gsmc-constant", label = "g", params = '
+                       '{ "controller.friction_model" = "lugre", "plant.encoder" = true } }]\n'
+                       '[fixed]\n"plant.phi" = 12\n"plant.road" = "wet \\"x\\" é"\n'
+                       '[vary.road]\nvalues = ["dry", "ice"]\nset = ["reference.road", "controller.road"]\n'
+                       '[vary."plant.v0"]\nstart = 20.0\nstop = 120.0\nnum = 3\nunit = "km/h"\n'
+                       '[sample]\nn = 2\n[sample.params."controller.Kp"]\nlow = 1.0\nhigh = 2.0\n'
+                       '[sample.params."controller.H"]\nlow = 1.0\nhigh = 9.0\ninteger = true\n'
+                       '[seeds]\nvalues = [0, 2147483647]\n')
+    assert list(runs.keys(3, len(runs) - 2)) == [runs[i].run_id for i in range(3, len(runs) - 2)]
+    for i in range(len(runs)):
+        run = runs[i]
+        assert runs.key(i) == run.run_id == run_key(runs.cases[0 if run.case == "pid-constant" else 1].digest,
+                                                     run.params)
+    _, unseeded = _runs(BASE + '[vary]\n"plant.v0" = [1.0, 2.0]\n')
+    assert list(unseeded.keys(0, 4)) == [r.run_id for r in unseeded] == [
+        run_key(c.digest, r.params) for c, r in zip([unseeded.cases[0]] * 2 + [unseeded.cases[1]] * 2, unseeded)]
