@@ -1,8 +1,8 @@
 """What a sweep folder holds, in 13 bytes per run: the index a resume checks its runs against, and the
 merging of small parts.
 
-A run key (24 hex digits) is kept as its 12 bytes (numpy ``V12``, sorted: a lookup is a binary search)
-with one byte of state: ok, failed (the model's failure: final) or lost (an infrastructure failure:
+A run key (24 hex digits) is kept as its 12 bytes (two sorted numpy arrays: a lookup is a binary
+search) with one byte of state: ok, failed (the model's failure: final) or lost (an infrastructure failure:
 redone). A run stored more than once (redone after an infrastructure failure, ``--retry-failed``, or a
 merge cut off by a kill) counts by its best row: ok over failed over lost, then the last written.
 
@@ -14,6 +14,7 @@ read and rewritten, so workers may keep writing new parts meanwhile.
 from __future__ import annotations
 
 import binascii
+import contextlib
 import uuid
 from dataclasses import dataclass, field
 
@@ -26,52 +27,89 @@ LOST, FAILED, OK = 0, 1, 2
 PART_ROWS = 100_000
 #: Merge the small parts once there are this many (during a sweep; at its end every small part).
 MAX_SMALL_PARTS = 32
-KEY = np.dtype("V12")
+#: A run key's 12 bytes as read from its hex digits: the first 8 and the last 4, big-endian, so that
+#: sorting (hi, lo) as numbers sorts the keys.
+RAW = np.dtype([("hi", ">u8"), ("lo", ">u4")])
+Keys = tuple  # (hi: uint64 array, lo: uint32 array)
 
 
-def keys(ids) -> np.ndarray:
-    """Run keys (24-hex-digit strings: a list, or a pyarrow string array) as 12-byte keys."""
+def keys(ids) -> Keys:
+    """Run keys (24-hex-digit strings: a list, or a pyarrow string array) as (hi, lo) arrays."""
     import pyarrow as pa
 
     if isinstance(ids, (pa.Array, pa.ChunkedArray)):
         chunks = ids.chunks if isinstance(ids, pa.ChunkedArray) else [ids]
-        return np.concatenate([_chunk_keys(c) for c in chunks] + [np.empty(0, KEY)])
+        parts = [_chunk_keys(c) for c in chunks]
+        return (np.concatenate([h for h, _ in parts] + [np.empty(0, np.uint64)]),
+                np.concatenate([lo for _, lo in parts] + [np.empty(0, np.uint32)]))
     raw = "".join(ids)
     if len(raw) != 24 * len(ids):
         raise ValueError("a run key is not 24 hex digits")
-    return np.frombuffer(binascii.unhexlify(raw), dtype=KEY)
+    return _split(binascii.unhexlify(raw))
 
 
-def _chunk_keys(chunk) -> np.ndarray:
+def _split(data) -> Keys:
+    both = np.frombuffer(data, dtype=RAW)
+    return both["hi"].astype(np.uint64), both["lo"].astype(np.uint32)
+
+
+def _chunk_keys(chunk) -> Keys:
     """The keys of one Arrow string array, read from its buffers (no Python string per row)."""
     if chunk.null_count or not len(chunk):
         return keys([v for v in chunk.to_pylist() if v is not None])
     offsets = np.frombuffer(chunk.buffers()[1], dtype=np.int32)[chunk.offset:chunk.offset + len(chunk) + 1]
     if not np.all(np.diff(offsets) == 24):
         return keys(chunk.to_pylist())
-    data = memoryview(chunk.buffers()[2])[offsets[0]:offsets[-1]]
-    return np.frombuffer(binascii.unhexlify(data), dtype=KEY)
+    return _split(binascii.unhexlify(memoryview(chunk.buffers()[2])[offsets[0]:offsets[-1]]))
 
 
 def states(table) -> np.ndarray:
     """ok / failed / lost of every row of a table with ``status`` and (if present) ``failure``."""
-    import pyarrow.compute as pc
-
-    ok = pc.equal(table.column("status"), STATUS_OK).to_numpy(zero_copy_only=False)
+    ok = _equals(table.column("status"), STATUS_OK)
     lost = np.zeros(len(ok), bool)
-    if "failure" in table.column_names:
-        lost = pc.fill_null(pc.equal(table.column("failure"), INFRASTRUCTURE), False).to_numpy(zero_copy_only=False)
+    if "failure" in table.schema.names:
+        lost = _equals(table.column("failure"), INFRASTRUCTURE)
     return np.where(ok, OK, np.where(lost, LOST, FAILED)).astype(np.int8)
 
 
-def _best(k: np.ndarray, s: np.ndarray, order_key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per distinct key, the index of its best row (highest state, then highest ``order_key``), and
-    a mask of the rows that a better row supersedes."""
-    rank = np.unique(k, return_inverse=True)[1].ravel()
-    order = np.lexsort((order_key, s, rank))
-    last = np.r_[rank[order][1:] != rank[order][:-1], True]
+def _equals(column, text: str) -> np.ndarray:
+    """``column == text`` (null: False) for an Arrow string column, read from its buffers:
+    pyarrow.compute would cost the resume 25 MB of memory for its first use."""
+    import pyarrow as pa
+
+    chunks = column.chunks if isinstance(column, pa.ChunkedArray) else [column]
+    out = [_chunk_equals(c, text.encode()) for c in chunks]
+    return np.concatenate(out) if out else np.zeros(0, bool)
+
+
+def _chunk_equals(chunk, want: bytes) -> np.ndarray:
+    n = len(chunk)
+    if chunk.null_count == n:
+        return np.zeros(n, bool)
+    if not (chunk.type == "string" or str(chunk.type) == "string"):
+        return np.array([v == want.decode() for v in chunk.to_pylist()], bool)
+    validity, offsets, data = chunk.buffers()[:3]
+    offsets = np.frombuffer(offsets, dtype=np.int32)[chunk.offset:chunk.offset + n + 1]
+    data = np.frombuffer(data, dtype=np.uint8) if data is not None else np.zeros(0, np.uint8)
+    starts = offsets[:-1]
+    hit = np.diff(offsets) == len(want)
+    for k, byte in enumerate(want):
+        hit[hit] = data[starts[hit] + k] == byte
+    if validity is not None and chunk.null_count:
+        valid = np.unpackbits(np.frombuffer(validity, dtype=np.uint8), bitorder="little")[chunk.offset:chunk.offset + n]
+        hit &= valid.astype(bool)
+    return hit
+
+
+def _best(k: Keys, s: np.ndarray, written: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """Per distinct key, the index of its best row (highest state, then the last written: ``written``
+    is (part, position) or (position,)), in key order, and a mask of the rows a better row supersedes."""
+    hi, lo = k
+    order = np.lexsort((*reversed(written), s, lo, hi))
+    h, low = hi[order], lo[order]
+    last = np.r_[(h[1:] != h[:-1]) | (low[1:] != low[:-1]), True]
     best = order[last]
-    superseded = np.ones(len(k), bool)
+    superseded = np.ones(len(hi), bool)
     superseded[best] = False
     return best, superseded
 
@@ -80,15 +118,16 @@ def best_rows(table) -> np.ndarray:
     """Indices of one row per run of ``table`` (its best), in the table's order."""
     if not len(table):
         return np.arange(0)
-    best, _ = _best(keys(table.column("run_id")), states(table), np.arange(len(table)))
+    best, _ = _best(keys(table.column("run_id")), states(table), (np.arange(len(table)),))
     return np.sort(best)
 
 
 @dataclass
 class Index:
-    """The runs stored in a folder: sorted 12-byte keys and the state of each."""
+    """The runs stored in a folder: their keys sorted (hi, lo) and the state of each."""
 
-    keys: np.ndarray = field(default_factory=lambda: np.empty(0, KEY))
+    hi: np.ndarray = field(default_factory=lambda: np.empty(0, np.uint64))
+    lo: np.ndarray = field(default_factory=lambda: np.empty(0, np.uint32))
     state: np.ndarray = field(default_factory=lambda: np.empty(0, np.int8))
     rows: int = 0                                    # rows in the folder (duplicates counted)
     parts: dict[str, int] = field(default_factory=dict)       # part path -> rows
@@ -96,52 +135,73 @@ class Index:
 
     @classmethod
     def load(cls, folder: Folder) -> "Index":
-        """Read the key, status and failure columns of every part."""
+        """Read the key, status and failure columns of every part, a batch of rows at a time."""
         paths = folder.parts(RUNS)
-        k, s, part, pos = [], [], [], []
+        his, los, s, part, pos = [], [], [], [], []
         index = cls()
         for n, path in enumerate(paths):
-            table = read_part(folder, path, _columns(folder, path))
-            index.parts[path] = len(table)
-            k.append(keys(table.column("run_id")))
-            s.append(states(table))
-            part.append(np.full(len(table), n, np.int32))
-            pos.append(np.arange(len(table), dtype=np.int32))
-        if not paths or not sum(index.parts.values()):
+            count = 0
+            for batch in _batches(folder, path):
+                hi, lo = keys(batch.column("run_id"))
+                his.append(hi)
+                los.append(lo)
+                s.append(states(batch))
+                part.append(np.full(len(batch), n, np.int32))
+                pos.append(np.arange(count, count + len(batch), dtype=np.int32))
+                count += len(batch)
+            index.parts[path] = count
+        if not sum(index.parts.values()):
             return index
-        all_k, all_s = np.concatenate(k), np.concatenate(s)
+        all_hi, all_lo, all_s = np.concatenate(his), np.concatenate(los), np.concatenate(s)
         all_part, all_pos = np.concatenate(part), np.concatenate(pos)
-        del k, s, part, pos
-        best, superseded = _best(all_k, all_s, all_part.astype(np.int64) << 32 | all_pos)   # best: key order
-        index.keys, index.state, index.rows = all_k[best].copy(), all_s[best].copy(), len(all_k)
+        del his, los, s, part, pos
+        best, superseded = _best((all_hi, all_lo), all_s, (all_part, all_pos))
+        index.hi, index.lo, index.state = all_hi[best], all_lo[best], all_s[best]
+        index.rows = len(all_hi)
         for n in np.unique(all_part[superseded]):
             index.stale[paths[n]] = all_pos[superseded & (all_part == n)]
         return index
 
     def __len__(self) -> int:
-        return len(self.keys)
+        return len(self.hi)
 
     def lookup(self, ids) -> np.ndarray:
         """The state of each of the run keys ``ids`` (-1: not stored)."""
-        q = keys(ids)
-        out = np.full(len(q), -1, np.int8)
-        if not len(self.keys) or not len(q):
+        qhi, qlo = keys(ids)
+        out = np.full(len(qhi), -1, np.int8)
+        if not len(self.hi) or not len(qhi):
             return out
-        i = np.minimum(np.searchsorted(self.keys, q), len(self.keys) - 1)
-        found = self.keys[i] == q
-        out[found] = self.state[i[found]]
+        i = np.searchsorted(self.hi, qhi)
+        at = np.minimum(i, len(self.hi) - 1)
+        same_hi = self.hi[at] == qhi
+        found = same_hi & (self.lo[at] == qlo)
+        out[found] = self.state[at[found]]
+        for q in np.flatnonzero(same_hi & ~found):       # two keys with the same first 8 bytes: rare
+            j = int(at[q]) + 1
+            while j < len(self.hi) and self.hi[j] == qhi[q]:
+                if self.lo[j] == qlo[q]:
+                    out[q] = self.state[j]
+                    break
+                j += 1
         return out
 
     def count(self, state: int) -> int:
         return int(np.count_nonzero(self.state == state))
 
 
-def _columns(folder: Folder, path: str) -> list[str]:
+#: Rows read at a time (reading a whole part at once costs tens of MB more memory).
+BATCH_ROWS = 65536
+
+
+def _batches(folder: Folder, path: str):
+    """The run_id, status and failure columns of one part, in batches."""
     import pyarrow.parquet as pq
 
-    with folder.fs.open(path, "rb") as f:
-        names = pq.ParquetFile(f).schema_arrow.names
-    return [c for c in ("run_id", "status", "failure") if c in names]
+    with contextlib.ExitStack() as stack:
+        source = path if folder.local else stack.enter_context(folder.fs.open(path, "rb"))
+        parquet = pq.ParquetFile(source)
+        names = [c for c in ("run_id", "status", "failure") if c in parquet.schema_arrow.names]
+        yield from parquet.iter_batches(batch_size=BATCH_ROWS, columns=names)
 
 
 def _rows(folder: Folder, path: str) -> int:

@@ -7,6 +7,7 @@ read back by the index with the state their status and failure give (ok over fai
 """
 import json
 
+import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
@@ -159,7 +160,15 @@ def test_a_lease_on_an_object_store_is_taken_over_when_it_expires(monkeypatch):
 
 def test_keys_from_arrow_buffers_equal_keys_from_strings():
     column = pa.chunked_array([pa.array(ID[:3]), pa.array(ID[3:]).slice(1)])
-    assert list(ix.keys(column)) == list(ix.keys(ID[:3] + ID[4:]))
+    (hi, lo), (hi2, lo2) = ix.keys(column), ix.keys(ID[:3] + ID[4:])
+    assert hi.tolist() == hi2.tolist() and lo.tolist() == lo2.tolist()
+    assert hi[0] == 0 and lo.tolist()[:2] == [1, 2]          # the key's value: 24 hex digits = 96 bits
+
+
+def test_keys_that_share_their_first_eight_bytes_are_told_apart():
+    index = ix.Index(*ix.keys(["00000000000000aa00000001", "00000000000000aa00000003"]), state=np.array([2, 1], np.int8))
+    assert index.lookup(["00000000000000aa00000003", "00000000000000aa00000002", "00000000000000aa00000001"]).tolist() \
+        == [1, -1, 2]
 
 
 def test_the_fast_run_key_is_the_hash_of_the_parameters_json():
@@ -183,3 +192,11 @@ def test_the_fast_run_key_is_the_hash_of_the_parameters_json():
     _, unseeded = _runs(BASE + '[vary]\n"plant.v0" = [1.0, 2.0]\n')
     assert list(unseeded.keys(0, 4)) == [r.run_id for r in unseeded] == [
         run_key(c.digest, r.params) for c, r in zip([unseeded.cases[0]] * 2 + [unseeded.cases[1]] * 2, unseeded)]
+
+
+def test_states_read_from_the_buffers_equal_a_plain_comparison():
+    status = pa.chunked_array([pa.array(["ok", "failed", "ok", "okay", None]), pa.array(["failed", "ok"]).slice(1)])
+    failure = pa.chunked_array([pa.array([None, "model", None, "infrastructure", "infrastructure"]),
+                                pa.array([None, None], pa.string()).slice(1)])
+    table = pa.table({"status": status, "failure": failure})
+    assert ix.states(table).tolist() == [ix.OK, ix.FAILED, ix.OK, ix.LOST, ix.LOST, ix.OK]
