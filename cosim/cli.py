@@ -49,12 +49,10 @@ writes the figures and tables into the folder and the Markdown report next to it
   abs-cosim sweep examples/road_speed.toml -o results/road_speed --summary   # draw the maps (PNG)
   abs-cosim sweep examples/monte_carlo.toml -o results/mc --retry-failed     # also redo the failed runs
   abs-cosim sweep SPEC.toml -o s3://bucket/mc --scheduler tcp://HOST:8786 --workers-write
-re-running a spec into the same folder does only the runs not stored yet (and those lost to the
-infrastructure); Ctrl-C keeps what is done; one sweep at a time writes into a folder; the cluster is
+re-running a spec into a folder resumes it; Ctrl-C keeps what is done; the cluster is
 $DASK_SCHEDULER_ADDRESS when set, else a local one (one process per worker)
-exit codes: 0 every run ok; 1 some runs failed (the model: stored as failed); 2 a bad spec or option;
-3 the cluster or the storage failed, some runs were lost to the infrastructure, or another sweep holds
-the folder (what finished is stored: run the same command again to resume); 130/143 Ctrl-C/SIGTERM""",
+exit codes: 0 all ok; 1 runs failed (the model's); 2 a bad spec or option; 3 the cluster or the storage
+failed, runs were lost to the infrastructure, or another sweep holds the folder; 130/143 interrupted""",
     "plot-friction": """examples:
   abs-cosim plot-friction -o friction.png
   abs-cosim plot-friction --road wet -o wet.png""",
@@ -399,49 +397,9 @@ def cmd_plot_friction(args) -> int:
 
 # -- sweep (cosim.sweep): a sub-parser (in parser()) and this handler --------------------------------
 def cmd_sweep(args) -> int:
-    from cosim.sweep import SpecError, SweepStopped, run_sweep
-    from cosim.sweep.lock import FolderBusy
+    from cosim.sweep.command import main as sweep
 
-    out = args.output
-    if "://" not in out and Path(out).exists() and not Path(out).is_dir():
-        raise UsageError(f"-o {out}: not a folder")
-    if args.workers is not None and args.workers < 1:
-        raise UsageError(f"--workers {args.workers} is not allowed: the number of worker processes must be >= 1")
-    if args.summary:
-        from cosim.sweep.summary import write_summary
-
-        try:
-            paths = write_summary(out)
-        except (FileNotFoundError, ValueError) as error:
-            raise UsageError(str(error)) from None
-        for path in paths:
-            print(f"wrote {path}")
-        return 0
-    if not args.spec:
-        raise UsageError("sweep needs a spec: abs-cosim sweep SPEC.toml -o FOLDER (see examples/)")
-    try:
-        summary = run_sweep(args.spec, out, workers=args.workers, scheduler=args.scheduler,
-                            progress=not args.quiet, retry_failed=args.retry_failed,
-                            workers_write=args.workers_write)
-    except SpecError as error:
-        raise UsageError(str(error)) from None
-    except (SweepStopped, FolderBusy) as error:
-        print(f"abs-cosim: sweep stopped: {_one_line(str(error))}", file=sys.stderr)
-        return 3
-    except KeyboardInterrupt as stop:
-        s = getattr(stop, "summary", None)
-        if s is None:
-            raise
-        print(f"abs-cosim: interrupted: {s.skipped + s.done} of {s.planned} runs stored in {s.out} "
-              f"(run the same command again to resume)", file=sys.stderr)
-        return getattr(stop, "exit_code", 130)
-    print(f"{summary.out}: {summary.planned} runs, {summary.skipped} already stored, {summary.done} done now "
-          f"({summary.failed} failed, {summary.lost} lost to the infrastructure) in {summary.seconds:.1f} s")
-    if summary.lost:
-        print(f"abs-cosim: {summary.lost} runs lost to the infrastructure (see their error column): run the "
-              f"same command again to redo them", file=sys.stderr)
-        return 3
-    return 1 if summary.failed else 0
+    return sweep(args)          # exit codes: cosim/sweep/command.py
 
 
 def _version() -> str:
