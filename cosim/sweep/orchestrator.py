@@ -212,8 +212,9 @@ class Sweep:
         if len(batch) > 1:
             self.backlog.retry.extend(batch)            # find the run that kills workers, if one does
             return
-        if isinstance(error, KilledWorker):
+        if isinstance(error, KilledWorker):         # Dask tried it on allowed-failures + 1 workers already
             text = f"worker process died while running it, on every retry ({error})"
+            self.tries[batch[0]["run_id"]] = INFRA_RETRIES
         else:
             text = f"{type(error).__name__}: {error}"
         self.finished(batch[0], {"row": self.lost_row(batch[0], text), "series": None})

@@ -201,6 +201,28 @@ def test_a_killed_worker_costs_a_retry_not_a_run(tmp_path, tmp, fmus, workers):
     assert any(not r["worker"].endswith(f":{pids['killed']}") for r in stored)
 
 
+DIE_ONCE = """
+import os, pathlib
+marker = pathlib.Path(os.environ["ABS_COSIM_TEST_MARKER"])
+if not marker.exists():                # the first worker process to start dies while it starts
+    marker.write_text(str(os.getpid()))
+    os._exit(1)
+"""
+
+
+def test_a_worker_that_dies_while_the_cluster_starts_costs_a_restart(tmp_path, tmp, fmus, monkeypatch):
+    import dask
+
+    (tmp_path / "die_once.py").write_text(DIE_ONCE)
+    monkeypatch.setenv("ABS_COSIM_TEST_MARKER", str(tmp_path / "died"))
+    spec_path = write(tmp_path, spec_text(bad=False, seeds=1))
+    with dask.config.set({"distributed.worker.preload": [str(tmp_path / "die_once.py")]}):
+        summary = sweep.run_sweep(spec_path, tmp_path / "out", workers=2, progress=False, fmu_dir=FMU_DIR)
+    assert (tmp_path / "died").exists()              # a worker did die while starting
+    assert summary.done == 4 and summary.failed == 0
+    assert leftovers(tmp) == []
+
+
 def test_reused_instances_equal_fresh_ones(tmp_path, fmus):
     """fmi2Reset between runs gives, bit for bit, what a fresh instance gives (every output recorded)."""
     signals = ["plant.slip", "plant.omega1", "plant.distance", "controller.brake_torque", "reference.slip_ref"]
