@@ -45,7 +45,7 @@ class Plan:
     spec: Spec
     systems: dict[str, SystemPlan]                 # case label -> system
     fmus: dict[str, tuple[str, bytes]]             # fingerprint -> (file name, content)
-    runs: Sequence = field(default_factory=list)   # a cosim.sweep.runs.Runs
+    runs: Runs                                     # made when asked for
     columns: dict[str, dict[str, str]] = field(default_factory=dict)   # varied column -> unit, description
 
     def context(self) -> dict[str, Any]:
