@@ -47,10 +47,9 @@ def finite(values) -> list[float]:
 
 def _order(values) -> list:
     uniq = list(dict.fromkeys(values))
-    try:
+    if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in uniq):
         return sorted(uniq)
-    except TypeError:
-        return uniq
+    return uniq
 
 
 @dataclass
@@ -80,7 +79,7 @@ class Results:
         metrics = [m for m in spec.metrics if m in table.column_names and finite(r[m] for r in rows)]
         factors = [f.name for f in spec.factors if len(set(f.values[:1000])) > 1]
         levels = {f.name: [v for v in _order(f.values[:]) if any(r[f.name] == v for r in rows)]
-                  for f in spec.factors if f.name in factors}
+                  for f in spec.factors if f.name in factors}      # numbers sorted, others as the spec lists them
         return cls(spec, rows, cases, metrics, factors, levels, units)
 
     def label(self, column: str, short: bool = False) -> str:
