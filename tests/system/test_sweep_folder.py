@@ -272,3 +272,44 @@ def test_a_full_output_disk_stops_the_sweep_naming_the_file(tmp_path, full_disk,
     assert "No space left on device" in text and f"{full_disk}/runs/.part-" in text, text
     assert "run the same sweep again to resume" in text and "\n" not in text
     assert not [p for p in full_disk.rglob("*") if p.name.endswith(".tmp")]
+
+
+ROAD_SPEED = """
+name = "maps"
+stop_time = 0.3
+metrics = ["stopping_distance"]
+systems = ["pid-velocity", { system = "pid-velocity", label = "locked wheel", params = { "controller.v_min" = 100.0 } }]
+[fixed]
+"plant.friction_model" = "lugre"
+[vary.road]
+values = ["wet", "ice"]
+set = ["plant.road", "reference.road"]
+[vary."plant.v0"]
+values = [20.0, 40.0, 60.0]
+unit = "km/h"
+"""
+
+
+def test_the_heat_map_has_a_panel_per_road_values_in_cells_and_units(tmp_path, fmus, monkeypatch):
+    from cosim.sweep import summary
+
+    spec = tmp_path / "maps.toml"
+    spec.write_text(ROAD_SPEED)
+    sweep.run_sweep(spec, tmp_path / "out", workers=2, progress=False, fmu_dir=FMU_DIR)
+    figures = []
+    monkeypatch.setattr(summary, "_save", lambda fig, path: figures.append((fig, path)) or path)
+    data = summary.Results.load(tmp_path / "out")
+    summary.heat_map(data, "stopping_distance", "plant.v0", "road", tmp_path)
+    fig, path = figures[0]
+    panels = [ax for ax in fig.axes if ax.get_title(loc="left")]
+    assert [ax.get_title(loc="left") for ax in panels] == ["road = wet", "road = ice"]      # the spec's order
+    bars = [ax for ax in fig.axes if ax not in panels]
+    assert [b.get_ylabel() for b in bars] == ["stopping distance [m]"] * 2                  # the unit on each bar
+    assert panels[-1].get_xlabel() == "plant.v0 [km/h]"
+    for ax, road in zip(panels, ("wet", "ice")):
+        shown = sorted(float(t.get_text()) for t in ax.texts)
+        means = sorted(data.mean(c, {"road": road, "plant.v0": v}, "stopping_distance") for c in data.cases
+                       for v in (20.0, 40.0, 60.0))
+        assert shown == [float(f"{m:.3g}") for m in means]                                # every cell's value
+        low, high = ax.images[0].norm.vmin, ax.images[0].norm.vmax
+        assert (low, high) == (min(means), max(means))                                    # its own scale

@@ -200,3 +200,11 @@ def test_states_read_from_the_buffers_equal_a_plain_comparison():
                                 pa.array([None, None], pa.string()).slice(1)])
     table = pa.table({"status": status, "failure": failure})
     assert ix.states(table).tolist() == [ix.OK, ix.FAILED, ix.OK, ix.LOST, ix.LOST, ix.OK]
+
+
+def test_the_progress_bar_shows_values_in_their_stored_units():
+    from cosim.sweep.progress import run_label
+
+    item = {"case": "GSMC", "columns": {"road": "ice", "plant.v0": 40.0, "speed": 11.11111111111111, "seed": 3}}
+    units = {"plant.v0": {"unit": "km/h"}, "speed": {"unit": "m/s"}}
+    assert run_label(item, units) == "GSMC road=ice, plant.v0=40 km/h, speed=11.1111 m/s, seed=3"
