@@ -215,7 +215,7 @@ class Folder:
             return
         for sub in (RUNS, SERIES, ""):
             folder = Path(self.path(sub)) if sub else Path(self.root)
-            for stale in list(folder.glob(".part-*.tmp")) + list(folder.glob(".*.json.tmp")):
+            for stale in folder.glob(".*.tmp"):
                 stale.unlink(missing_ok=True)
 
 
