@@ -17,6 +17,7 @@ they come (:mod:`.store`). What can go wrong, and what the sweep does:
 from __future__ import annotations
 
 import collections
+import functools
 import json
 import math
 import time
@@ -28,6 +29,7 @@ import numpy as np
 
 from .index import FAILED, LOST, Index, compact
 from .plan import Plan, make_plan
+from .progress import Progress, run_label
 from .spec import Spec, load
 from .store import INFRASTRUCTURE, MODEL, STATUS_OK, Folder, Store, schema
 
@@ -86,6 +88,11 @@ class SweepStopped(RuntimeError):
         self.summary = summary
 
 
+def first_run_id(batch: list[dict[str, Any]]) -> str:
+    """The name a task gets in Dask: its first run's key."""
+    return batch[0]["run_id"]
+
+
 def task(run) -> dict[str, Any]:
     """What a worker needs of a run (plain data)."""
     return {"run_id": run.run_id, "case": run.case, "system": run.system, "columns": run.columns,
@@ -140,8 +147,6 @@ class Sweep:
     """One sweep of ``plan`` into ``folder`` (see :func:`run_sweep` for the options)."""
 
     def __init__(self, plan: Plan, folder: Folder, options: dict[str, Any]):
-        from .progress import Progress
-
         self.plan, self.folder, self.o = plan, folder, options
         self.spec = plan.spec
         self.bar = Progress(len(plan.runs), options["progress"], title="sweep")
@@ -198,8 +203,6 @@ class Sweep:
         self.done += 1
         self.failed += row["failure"] == MODEL
         self.lost += row["failure"] == INFRASTRUCTURE
-        from .progress import run_label
-
         self.bar.update(run_label(item, self.plan.columns), failed=row["status"] != STATUS_OK)
 
     def task_failed(self, batch: list[dict[str, Any]], error: BaseException) -> None:
@@ -219,6 +222,10 @@ class Sweep:
             text = f"{type(error).__name__}: {error}"
         self.finished(batch[0], {"row": self.lost_row(batch[0], text), "series": None})
 
+    def scatter(self, client) -> tuple:
+        """The sweep's FMUs and settings on every worker (again after the only holder died)."""
+        return (client.scatter(self.context, broadcast=True, hash=False),)
+
     def loop(self, client) -> None:
         from .engine import check_workers, run_all
         from .worker import identity, run_batch
@@ -231,14 +238,12 @@ class Sweep:
         if self.o["workers_write"]:
             self.context.update(write_to=str(self.folder), schema=self.store.schema)
 
-        def scatter():
-            return (client.scatter(self.context, broadcast=True, hash=False),)
-
+        scatter = functools.partial(self.scatter, client)
         args = scatter()
         self.bar.restart_clock()
         self.loop_start = time.perf_counter()
         for batch, results, error in run_all(client, run_batch, self.backlog.batches(self.batch_size), args,
-                                             key=lambda b: b[0]["run_id"], rescatter=scatter, stats=self.stats):
+                                             key=first_run_id, rescatter=scatter, stats=self.stats):
             if self.lock is not None:
                 self.lock.renew()
             if error is not None:
