@@ -71,8 +71,12 @@ writes the figures, the tables and REPORT.md into the folder (for the default do
   abs-cosim sweep examples/monte_carlo.toml -o results/mc --workers 2
   abs-cosim sweep examples/gain_sensitivity.toml -o results/gains --scheduler tcp://10.0.0.5:8786
   abs-cosim sweep examples/road_speed.toml -o results/road_speed --summary   # draw the maps (PNG)
-re-running a spec into the same folder does only the runs not stored yet; Ctrl-C keeps what is done;
-the cluster is $DASK_SCHEDULER_ADDRESS when set, else a local one (one process per worker)""",
+  abs-cosim sweep examples/monte_carlo.toml -o results/mc --retry-failed     # also redo the failed runs
+  abs-cosim sweep SPEC.toml -o s3://bucket/mc --scheduler tcp://HOST:8786 --workers-write
+re-running a spec into a folder resumes it; Ctrl-C keeps what is done; the cluster is
+$DASK_SCHEDULER_ADDRESS when set, else a local one (one process per worker)
+exit codes: 0 all ok; 1 runs failed (the model's); 2 a bad spec or option; 3 the cluster or the storage
+failed, runs were lost to the infrastructure, or another sweep holds the folder; 130/143 interrupted""",
     "plot-friction": """examples:
   abs-cosim plot-friction -o friction.png
   abs-cosim plot-friction --road wet -o wet.png""",
@@ -280,41 +284,9 @@ def cmd_plot_friction(args) -> int:
 
 # -- sweep (cosim.sweep): a sub-parser (in parser()) and this handler --------------------------------
 def cmd_sweep(args) -> int:
-    from cosim.sweep import SpecError, run_sweep
-    from cosim.sweep.engine import ClusterError
+    from cosim.sweep.command import main as sweep
 
-    out = Path(args.output)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"-o {out}: not a folder")
-    if args.workers is not None and args.workers < 1:
-        raise UsageError(f"--workers {args.workers} is not allowed: the number of worker processes must be >= 1")
-    if args.summary:
-        from cosim.sweep.summary import write_summary
-
-        try:
-            paths = write_summary(out)
-        except (FileNotFoundError, ValueError) as error:
-            raise UsageError(str(error)) from None
-        for path in paths:
-            print(f"wrote {path}")
-        return 0
-    if not args.spec:
-        raise UsageError("sweep needs a spec: abs-cosim sweep SPEC.toml -o FOLDER (see examples/)")
-    try:
-        summary = run_sweep(args.spec, out, workers=args.workers, scheduler=args.scheduler,
-                            progress=not args.quiet)
-    except (SpecError, ClusterError) as error:
-        raise UsageError(str(error)) from None
-    except KeyboardInterrupt as stop:
-        s = getattr(stop, "summary", None)
-        if s is None:
-            raise
-        print(f"abs-cosim: interrupted: {s.skipped + s.done} of {s.planned} runs stored in {s.out} "
-              f"(run the same command again to resume)", file=sys.stderr)
-        return 130
-    print(f"{summary.out}: {summary.planned} runs, {summary.skipped} already stored, {summary.done} done now "
-          f"({summary.failed} failed) in {summary.seconds:.1f} s")
-    return 1 if summary.failed else 0
+    return sweep(args)          # exit codes: cosim/sweep/command.py
 
 
 def _version() -> str:
@@ -455,11 +427,18 @@ def parser() -> argparse.ArgumentParser:
     p = add("sweep", cmd_sweep, "run a scenario sweep or Monte Carlo (TOML spec) on Dask into a Parquet "
             "dataset; resumes what is stored")
     p.add_argument("spec", nargs="?", help="the sweep spec (TOML), see examples/")
-    p.add_argument("-o", "--output", required=True, metavar="DIR", help="results folder (Parquet parts in DIR/runs)")
+    p.add_argument("-o", "--output", required=True, metavar="DIR",
+                   help="results folder, a path or an fsspec URL (Parquet parts in DIR/runs)")
     p.add_argument("--workers", type=int, help="local worker processes (default: the number of CPUs)")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                    help="an existing Dask scheduler (default: $DASK_SCHEDULER_ADDRESS, else a local cluster)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--retry-failed", action="store_true",
+                   help="also redo the runs stored as failed by the model (those lost to the infrastructure are "
+                        "always redone)")
+    p.add_argument("--workers-write", action="store_true",
+                   help="each worker stores its own rows and series in DIR (a path or URL every worker reaches: a "
+                        "shared file system, s3://...); the client only merges small parts")
     p.add_argument("--summary", action="store_true",
                    help="do not run: draw the maps and distributions of the results in DIR (PNG)")
 
