@@ -7,7 +7,7 @@ wheel carries the same files as one built from a checkout (no ``__pycache__``). 
 when the SHA-256 of everything it bundles (and the pythonfmu version) matches the stamp stored next
 to it (``<Name>.fmu.sha256``): its build fingerprint.
 
-The Linux binary of each FMU is our loader (``fmus/loader/abs_cosim_loader.c``), compiled here with
+The Linux binary of each FMU is our loader (``fmus/loader/``: ``interpreter.c`` and ``fmi2.c``), compiled here with
 the system C compiler (``cc``/``gcc``, on a Linux x86-64 build machine) or else with the ``ziglang``
 package (``python -m ziglang cc -target x86_64-linux-gnu.2.17``); ``ABS_COSIM_CC`` overrides the
 choice (``zig``, or the path of a C compiler). pythonfmu's own Linux library moves to
@@ -31,12 +31,14 @@ from functools import lru_cache
 from pathlib import Path
 
 from . import registry
-from .paths import FMU_DIR, FMU_SOURCES, LOADER_SOURCE, package_folder
+from .paths import FMU_DIR, FMU_SOURCES, LOADER_DIR, package_folder
 
 DEFAULT_OUT = FMU_DIR
 #: The machinery every adapter script imports.
 SHARED_SCRIPT = "abs_cosim_fmi.py"
-#: The names the loader (``paths.LOADER_SOURCE``) expects inside the FMU.
+#: The loader's C files (``paths.LOADER_DIR``): the shared interpreter part, then the FMI forwarding.
+LOADER_FILES: tuple[str, ...] = ("interpreter.h", "interpreter.c", "fmi2.c")
+#: The names the loader expects inside the FMU.
 EXPORT_LIBRARY = "pythonfmu_export.so"
 BUILD_PYTHON_FILE = "abs_cosim_python.txt"
 #: The oldest glibc the zig-built loader asks for (pythonfmu's own library needs 2.32 anyway).
@@ -143,7 +145,9 @@ def find_compiler(choice: str | None = None) -> Compiler:
 
 def _loader_inputs(compiler: Compiler) -> bytes:
     """What the compiled loader depends on: its source, the headers, the compiler (for the fingerprint)."""
-    parts = [b"loader\0", LOADER_SOURCE.read_bytes(), b"compiler\0", compiler.identity.encode()]
+    parts = [b"compiler\0", compiler.identity.encode()]
+    for name in LOADER_FILES:
+        parts += [b"loader/" + name.encode() + b"\0", (LOADER_DIR / name).read_bytes()]
     for header in ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"):
         parts += [header.encode() + b"\0", (fmi_headers() / header).read_bytes()]
     return b"".join(parts)
@@ -152,10 +156,13 @@ def _loader_inputs(compiler: Compiler) -> bytes:
 def compile_loader(out: Path, compiler: Compiler | None = None) -> Path:
     """Compile the loader into the shared library ``out``."""
     compiler = compiler or find_compiler()
-    if not LOADER_SOURCE.is_file():
-        raise BuildError(f"the FMU loader's source is missing ({LOADER_SOURCE}): reinstall abs-cosim")
+    missing = [name for name in LOADER_FILES if not (LOADER_DIR / name).is_file()]
+    if missing:
+        raise BuildError(f"the FMU loader's source is missing ({', '.join(missing)} in {LOADER_DIR}): "
+                         "reinstall abs-cosim")
+    sources = [str(LOADER_DIR / name) for name in LOADER_FILES if name.endswith(".c")]
     cmd = [*compiler.command, "-shared", "-fPIC", "-O2", "-std=c11", "-Wall", "-fvisibility=hidden",
-           f"-I{fmi_headers()}", "-o", str(out), str(LOADER_SOURCE), "-ldl", "-lpthread"]
+           f"-I{fmi_headers()}", f"-I{LOADER_DIR}", "-o", str(out), *sources, "-ldl", "-lpthread"]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     if proc.returncode != 0 or not out.is_file():
         raise BuildError(f"compiling the FMU loader failed ({compiler.identity}):\n{' '.join(cmd)}\n"

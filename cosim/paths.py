@@ -20,8 +20,9 @@ def _shipped(packaged: str, checkout: str) -> Path:
 
 #: The FMU adapter scripts, one per FMU, and their shared machinery ``abs_cosim_fmi.py``.
 FMU_SOURCES: Path = _shipped("fmu_sources", "fmus")
-#: The C loader that becomes every FMU's Linux binary (package data ``cosim/fmu_sources/loader/`` in a wheel).
-LOADER_SOURCE: Path = FMU_SOURCES / "loader" / "abs_cosim_loader.c"
+#: The C loader that becomes every FMU's Linux binary (package data ``cosim/fmu_sources/loader/`` in a wheel):
+#: ``interpreter.c`` (finding and starting Python) and one forwarding file per FMI version (``fmi2.c``).
+LOADER_DIR: Path = FMU_SOURCES / "loader"
 #: The SSP templates: ``<system>/SystemStructure.ssd`` and ``<system>/resources/*.ssv``.
 SSP_SOURCES: Path = _shipped("ssp_templates", "ssp")
 

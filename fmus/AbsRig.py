@@ -1,6 +1,6 @@
 """AbsRig: the Inteco two-wheel ABS rig as an FMI 2.0 co-simulation FMU (thin adapter over ``plant``).
 
-Only classes are imported here: see the pythonfmu note in ``abs_cosim_fmi``.
+Only classes are imported here (docs/PYTHONFMU.md#stray-decref).
 """
 from abs_cosim_fmi import RigSlave
 

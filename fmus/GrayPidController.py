@@ -1,7 +1,7 @@
 """GrayPidController: gray PID: the PID fed the GM(1,1)-predicted slip, as an FMI 2.0 co-simulation FMU.
 
-A thin adapter over ``controllers.pid.GrayPID``; only classes are imported here (see the pythonfmu
-note in ``abs_cosim_fmi``).
+A thin adapter over ``controllers.pid.GrayPID``; only classes are imported here
+(docs/PYTHONFMU.md#stray-decref).
 """
 from abs_cosim_fmi import ControllerSlave
 

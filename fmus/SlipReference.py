@@ -1,7 +1,7 @@
 """SlipReference: the reference slip (constant or velocity dependent) as an FMI 2.0 co-simulation FMU.
 
-A thin adapter over ``controllers.reference.Reference``; only classes are imported here (see the
-pythonfmu note in ``abs_cosim_fmi``).
+A thin adapter over ``controllers.reference.Reference``; only classes are imported
+here (docs/PYTHONFMU.md#stray-decref).
 """
 from abs_cosim_fmi import ReferenceSlave
 

@@ -13,20 +13,8 @@ says how to build its core object from the parameters. This module then
   inputs when they are read after an input was set, and otherwise returns the value held since the
   last step (the sampling convention of ``cosim``).
 
-pythonfmu 0.7.0 pitfall: ``fmi2Instantiate`` and ``fmi2FreeInstance`` each drop one reference to the
-``__dict__`` of the FMU's script module that they do not own (measured with ``sys.getrefcount``;
-hidden when the script's own methods run during construction). A script without methods then loses
-its globals after one or two instances and the interpreter's heap is corrupted (a segfault at the
-next instantiation). :class:`CoreSlave` compensates by keeping a reference from the moment the
-script defines its class and two more per instance (:data:`_PINNED`; 16 bytes each), and
-``tests/fmu/test_fmu_lifecycle.py`` checks in a fresh process that repeated instantiation leaves every
-object of the script module with at least the references it had.
-
-A second pythonfmu 0.7.0 pitfall: an exception that leaves a method makes the call return fmi2Fatal,
-and pythonfmu releases its Python objects then; freeing that instance later releases them again and
-corrupts the heap after a few such instances. FMI 2.0 allows no further call after fmi2Fatal anyway:
-``cosim.slave.FmuSlave`` leaves such an instance allocated (measured: 30 refused initializations in
-one process, then a full garbage collection, without a crash).
+The pythonfmu defects this module works around (stray reference decrements of the script's globals,
+fatal errors, capability flags, the model description, the cost per call): docs/PYTHONFMU.md.
 
 Call sequences of other hosts (every one legal in FMI 2.0; docs/HOSTS.md):
 
@@ -73,7 +61,7 @@ from pythonfmu.default_experiment import DefaultExperiment
 from plant.units import UNITS
 from plant.version import __version__
 
-#: One reference to the script module's globals per instance (see the pythonfmu note above).
+#: One reference to the script module's globals per instance (docs/PYTHONFMU.md#stray-decref).
 _PINNED: list = []
 #: (class, FMI type, value references...) -> a function returning those variables of an instance as a
 #: list (pythonfmu reads the result with PyList_GetItem): one ``operator.attrgetter`` on the core when
@@ -174,7 +162,7 @@ class CoreSlave(Fmi2Slave):
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
-        # runs while the script module is imported, before pythonfmu's first stray decrement
+        # runs while the script module is imported, before pythonfmu's first stray decrement (docs/PYTHONFMU.md)
         module = sys.modules.get(cls.__module__)
         if module is not None:
             _PINNED.append(vars(module))

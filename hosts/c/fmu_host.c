@@ -33,9 +33,8 @@
  * The abs-cosim FMUs' Linux binary is a loader that finds a Python with numpy by itself when the
  * process has none (see hosts/README.md): this host needs no environment variable and no libpython.
  *
- * The host leaves with _exit() once its output is flushed: with pythonfmu FMUs that are not built by
- * abs-cosim, pythonfmu 0.7.0's library destructor can abort the process at exit ("free(): corrupted
- * unsorted chunks"; hosts/README.md). Nothing of the host is lost (stdout and stderr are flushed).
+ * The host leaves with _exit() once its output is flushed (stdout and stderr): pythonfmu FMUs not built
+ * by abs-cosim can abort a process at exit (docs/PYTHONFMU.md#exit-abort).
  */
 #include <dlfcn.h>
 #include <limits.h>
@@ -167,7 +166,7 @@ static Fmu fmu;
 static fmi2Component instance = NULL;
 
 /* After fmi2Error the instance may only be freed (or reset); after fmi2Fatal no FMI function may be
- * called at all (FMI 2.0, 2.1.3), and pythonfmu 0.7.0 corrupts the interpreter if it is freed then. */
+ * called at all (FMI 2.0, 2.1.3; docs/PYTHONFMU.md#fatal). */
 static void leave(int code) {
     fflush(stdout);
     fflush(stderr);

@@ -1,6 +1,6 @@
 """The six FMUs outside Python: hosts/c/fmu_host.c, a C host on the FMI 2.0 headers, built with gcc
 WITHOUT libpython and run with a clean environment (PATH=/usr/bin:/bin and nothing else, as
-`env -i PATH=/usr/bin:/bin` does). The FMUs' loader (fmus/loader/abs_cosim_loader.c) finds the Python
+`env -i PATH=/usr/bin:/bin` does). The FMUs' loader (fmus/loader/) finds the Python
 that built them (recorded in the FMU) and starts it.
 
 Expected numbers: the same FMU, parameters and inputs driven from this process through

@@ -56,14 +56,15 @@ def test_wheel_and_sdist_carry_the_fmu_sources_and_the_ssp_templates(dist):
     wheel, sdist = dist
     names = zipfile.ZipFile(wheel).namelist()
     assert "cosim/fmu_sources/abs_cosim_fmi.py" in names and "cosim/fmu_sources/AbsRig.py" in names
-    assert "cosim/fmu_sources/loader/abs_cosim_loader.c" in names, "the FMUs' loader source"
+    assert {f"cosim/fmu_sources/loader/{n}" for n in ("interpreter.h", "interpreter.c", "fmi2.c")} <= set(names), \
+        "the FMUs' loader source"
     assert "cosim/ssp_templates/gsmc-constant/SystemStructure.ssd" in names
     assert "cosim/ssp_templates/gsmc-constant/resources/controller.ssv" in names
     assert "cosim/engines/core_loop.py" in names and "cosim/report/__init__.py" in names
     assert not [n for n in names if n.startswith(("tests/", "benchmarks/", "build/"))]
     with tarfile.open(sdist) as tar:
         members = {m.split("/", 1)[1] for m in tar.getnames() if "/" in m}
-    assert {"fmus/AbsRig.py", "fmus/loader/abs_cosim_loader.c", "ssp/pid-velocity/SystemStructure.ssd",
+    assert {"fmus/AbsRig.py", "fmus/loader/interpreter.c", "ssp/pid-velocity/SystemStructure.ssd",
             "pyproject.toml"} <= members
 
 

@@ -1,4 +1,4 @@
-"""The FMUs' Linux loader (fmus/loader/abs_cosim_loader.c) as a Python host sees it, and its build.
+"""The FMUs' Linux loader (fmus/loader/: interpreter.c, fmi2.c) as a Python host sees it, and its build.
 
 The loader is each FMU's binaries/linux64/<Model>.so; pythonfmu's library sits next to it as
 pythonfmu_export.so. In a process that has Python (fmpy here) it forwards every call to pythonfmu
@@ -137,10 +137,13 @@ def test_the_build_fingerprint_covers_the_loader_and_the_compiler(monkeypatch, t
     base = build.fingerprint(recipe)
     other = build.Compiler(("cc",), "another compiler 1.0")
     assert build.fingerprint(recipe, other) != base
-    changed = tmp_path / "abs_cosim_loader.c"
-    changed.write_bytes(build.LOADER_SOURCE.read_bytes() + b"\n/* changed */\n")
-    monkeypatch.setattr(build, "LOADER_SOURCE", changed)
-    assert build.fingerprint(recipe) != base
+    for name in build.LOADER_FILES:
+        shutil.copytree(build.LOADER_DIR, tmp_path / name.replace(".", "_"))
+        changed = tmp_path / name.replace(".", "_") / name
+        changed.write_bytes(changed.read_bytes() + b"\n/* changed */\n")
+        with monkeypatch.context() as patch:
+            patch.setattr(build, "LOADER_DIR", changed.parent)
+            assert build.fingerprint(recipe) != base, name
 
 
 #: The start of the child scripts below: the FMU ``fmu`` extracted to ``folder``, its value
