@@ -1,20 +1,29 @@
-"""Build the FMUs of ``fmus/`` with pythonfmu, skipping those that are up to date.
+"""Build the FMUs of ``fmus/``, FMI 2.0 with pythonfmu and FMI 3.0 with pythonfmu3, skipping those that are
+up to date.
 
-Each FMU bundles its adapter script, the shared machinery ``fmus/abs_cosim_fmi.py`` and the Python
+Each FMU bundles its script, the version-neutral adapter ``fmus/abs_cosim_fmi.py``, the face of its FMI
+version (``abs_cosim_fmi2.py`` or ``abs_cosim_fmi3.py``), its model (``fmus/<Model>.py``) and the Python
 modules of the core packages it imports (``plant/``, ``controllers/``: what the FMU runs, nothing
-else). The sources are staged into a temporary folder first, so that an FMU built from an installed
-wheel carries the same files as one built from a checkout (no ``__pycache__``). An FMU is up to date
-when the SHA-256 of everything it bundles (and the pythonfmu version) matches the stamp stored next
-to it (``<Name>.fmu.sha256``): its build fingerprint.
+else). The script is written here (:data:`SCRIPT`): one class that joins the face and the model, in a
+module named ``<Model>_fmi2`` or ``<Model>_fmi3`` (FMUs of one process share ``sys.modules``, so the two
+variants of a model must not share a script name). The sources are staged into a temporary folder
+first, so that an FMU built from an installed wheel carries the same files as one built from a checkout
+(no ``__pycache__``). An FMU is up to date when the SHA-256 of everything it bundles (and the
+pythonfmu/pythonfmu3 version) matches the stamp stored next to it (``<Name>.fmu.sha256``): its build
+fingerprint.
 
-The Linux binary of each FMU is our loader (``fmus/loader/``: ``interpreter.c`` and ``fmi2.c``), compiled here with
-the system C compiler (``cc``/``gcc``, on a Linux x86-64 build machine) or else with the ``ziglang``
-package (``python -m ziglang cc -target x86_64-linux-gnu.2.17``); ``ABS_COSIM_CC`` overrides the
-choice (``zig``, or the path of a C compiler). pythonfmu's own Linux library moves to
-``binaries/linux64/pythonfmu_export.so``, and ``resources/abs_cosim_python.txt`` records the
+Layout (``-o OUT``, default ``build``): FMI 2.0 FMUs in ``OUT/fmus/``, FMI 3.0 FMUs in ``OUT/fmi3/fmus/``
+(:func:`fmu_folder`).
+
+The Linux binary of each FMU is our loader (``fmus/loader/``: ``interpreter.c`` with ``fmi2.c`` or
+``fmi3.c``), compiled here with the system C compiler (``cc``/``gcc``, on a Linux x86-64 build machine)
+or else with the ``ziglang`` package (``python -m ziglang cc -target x86_64-linux-gnu.2.17``);
+``ABS_COSIM_CC`` overrides the choice (``zig``, or the path of a C compiler). The export library's own
+Linux binary moves next to it (``binaries/linux64/pythonfmu_export.so``,
+``binaries/x86_64-linux/pythonfmu3_export.so``), and ``resources/abs_cosim_python.txt`` records the
 interpreter that built the FMU (one of the places the loader looks for a Python). The Windows binary is
-pythonfmu's, unchanged. The loader's source, the FMI headers it is compiled with, the compiler and
-the recorded interpreter are part of the fingerprint.
+the export library's, unchanged. The loader's source, the FMI headers it is compiled with, the compiler
+and the recorded interpreter are part of the fingerprint.
 """
 from __future__ import annotations
 
@@ -34,40 +43,99 @@ from . import registry
 from .paths import FMU_DIR, FMU_SOURCES, LOADER_DIR, package_folder
 
 DEFAULT_OUT = FMU_DIR
-#: The machinery every adapter script imports.
+#: The version-neutral adapter every model imports.
 SHARED_SCRIPT = "abs_cosim_fmi.py"
-#: The loader's C files (``paths.LOADER_DIR``): the shared interpreter part, then the FMI forwarding.
-LOADER_FILES: tuple[str, ...] = ("interpreter.h", "interpreter.c", "fmi2.c")
-#: The names the loader expects inside the FMU.
-EXPORT_LIBRARY = "pythonfmu_export.so"
+#: What ``abs-cosim build --fmi`` takes, and its default.
+FMI_CHOICES = {"2": (2,), "3": (3,), "both": (2, 3)}
+DEFAULT_FMI = "2"
 BUILD_PYTHON_FILE = "abs_cosim_python.txt"
 #: The oldest glibc the zig-built loader asks for (pythonfmu's own library needs 2.32 anyway).
 ZIG_TARGET = "x86_64-linux-gnu.2.17"
 
 
 @dataclass(frozen=True)
+class Face:
+    """One FMI version: the library that packs the FMU, the adapter's face, where the binaries go."""
+
+    fmi: int
+    package: str              # pythonfmu or pythonfmu3 (``python -m <package> build``)
+    script: str               # the face's module in fmus/, bundled into every FMU of this version
+    base: str                 # the export library's slave class, as the face module names it
+    linux: str                # binaries/<linux>/<Model>.so
+    windows: str              # binaries/<windows>/<Model>.dll
+    export_library: str       # the export library's Linux binary, moved next to the loader
+    loader: tuple[str, ...]   # the loader's files in paths.LOADER_DIR
+    drop: tuple[str, ...] = ()  # folders of the packed FMU that are left out
+
+    def module(self, model: str) -> str:
+        return f"{model}_fmi{self.fmi}"
+
+
+#: The two FMI versions. pythonfmu3 also packs its C++ sources as ``sources/``: they are the export
+#: library's, not the FMU's (whose Linux binary is the loader), so they are left out.
+FACES: dict[int, Face] = {
+    2: Face(2, "pythonfmu", "abs_cosim_fmi2.py", "Fmi2Slave", "linux64", "win64", "pythonfmu_export.so",
+            ("interpreter.h", "interpreter.c", "fmi2.c")),
+    3: Face(3, "pythonfmu3", "abs_cosim_fmi3.py", "Fmi3Slave", "x86_64-linux", "x86_64-windows",
+            "pythonfmu3_export.so", ("interpreter.h", "interpreter.c", "fmi3.c"), drop=("sources/",)),
+}
+#: The loader's files of FMI 2.0 (kept for the fingerprint tests).
+LOADER_FILES: tuple[str, ...] = FACES[2].loader
+#: Names the FMI 2.0 loader expects inside the FMU.
+EXPORT_LIBRARY = FACES[2].export_library
+
+#: The script of every FMU: the face first (its methods win), the model, the export library's class
+#: last. pythonfmu3 finds the class by matching ``class <Name>(... Fmi3Slave ...):`` in this text.
+SCRIPT = '''"""{model} as an FMI {fmi}.0 co-simulation FMU: the model of {model}.py behind the FMI {fmi}.0 face
+(written by abs-cosim build)."""
+import {face} as fmi
+import {model} as model
+
+
+class {model}(fmi.Face, model.{model}, fmi.{base}):
+    pass
+'''
+
+
+def fmu_folder(out: Path, fmi: int) -> Path:
+    """Where ``abs-cosim build -o out`` puts the FMUs of FMI version ``fmi``."""
+    return Path(out) / "fmus" if fmi == 2 else Path(out) / f"fmi{fmi}" / "fmus"
+
+
+@dataclass(frozen=True)
 class FmuRecipe:
-    """What one FMU is made of: its adapter script (named like the model) and the packages it bundles."""
+    """What one FMU is made of: its model (``fmus/<name>.py``), the packages it bundles, its FMI version."""
 
     name: str
     packages: tuple[str, ...]
+    fmi: int = 2
+
+    @property
+    def face(self) -> Face:
+        return FACES[self.fmi]
 
     @property
     def capability_flags(self) -> tuple[str, ...]:
-        """``pythonfmu build`` options that make the model description's CoSimulation capabilities
-        what the adapter does (``CoreSlave.capabilities``; pythonfmu writes its defaults otherwise):
-        every FMU gets and sets its state; a sampled controller refuses every step but its sample
-        time, so it cannot handle a variable communication step."""
+        """``pythonfmu build`` / ``pythonfmu3 build`` options that make the model description's
+        CoSimulation capabilities what the adapter does (``CoreModel.capabilities``; both write their
+        defaults otherwise): every FMU gets and sets its state; a sampled controller refuses every step
+        but its sample time, so it cannot handle a variable communication step."""
         fixed_step = self.name in {c.fmu for c in registry.CONTROLLERS.values()}
         return ("--handle-state", *(("--no-variable-step",) if fixed_step else ()))
 
     @property
-    def script(self) -> Path:
+    def model(self) -> Path:
         return FMU_SOURCES / f"{self.name}.py"
+
+    def script(self) -> str:
+        """The text of the FMU's script (:data:`SCRIPT`)."""
+        face = self.face
+        return SCRIPT.format(model=self.name, fmi=face.fmi, face=Path(face.script).stem, base=face.base)
 
     def sources(self) -> dict[str, Path]:
         """Name inside the FMU's resources -> file, for everything the FMU bundles besides its script."""
-        files = {SHARED_SCRIPT: FMU_SOURCES / SHARED_SCRIPT}
+        files = {SHARED_SCRIPT: FMU_SOURCES / SHARED_SCRIPT, self.face.script: FMU_SOURCES / self.face.script,
+                 self.model.name: self.model}
         for package in self.packages:
             folder = package_folder(package)
             for path in sorted(folder.rglob("*.py")):
@@ -75,11 +143,15 @@ class FmuRecipe:
         return files
 
 
-#: Every FMU of the project: the plant bundles ``plant``; the reference and the controllers also
-#: ``controllers`` (which reads the plant's parameter tables and friction models).
-RECIPES: dict[str, FmuRecipe] = {name: FmuRecipe(name, ("plant",) if name == registry.PLANT_FMU
-                                                 else ("plant", "controllers"))
-                                 for name in registry.FMU_NAMES}
+def recipes(fmi: int = 2) -> dict[str, FmuRecipe]:
+    """Every FMU of the project for FMI version ``fmi``: the plant bundles ``plant``; the reference and
+    the controllers also ``controllers`` (which reads the plant's parameter tables and friction models)."""
+    return {name: FmuRecipe(name, ("plant",) if name == registry.PLANT_FMU else ("plant", "controllers"), fmi)
+            for name in registry.FMU_NAMES}
+
+
+#: The FMI 2.0 recipes.
+RECIPES: dict[str, FmuRecipe] = recipes(2)
 
 
 class BuildError(RuntimeError):
@@ -94,13 +166,18 @@ class Compiler:
     identity: str
 
 
-def fmi_headers() -> Path:
-    """The FMI 2.0 headers the loader is compiled with: those fmpy ships (``fmpy/c-code``)."""
+#: The FMI headers the loader of each FMI version is compiled with.
+HEADERS = {2: ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"),
+           3: ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")}
+
+
+def fmi_headers(fmi: int = 2) -> Path:
+    """The FMI headers the loader is compiled with: those fmpy ships (``fmpy/c-code``)."""
     import fmpy
 
     folder = Path(fmpy.__file__).resolve().parent / "c-code"
-    if not (folder / "fmi2Functions.h").is_file():
-        raise BuildError(f"fmpy ships no FMI 2.0 headers in {folder}: reinstall fmpy")
+    if not all((folder / header).is_file() for header in HEADERS[fmi]):
+        raise BuildError(f"fmpy ships no FMI {fmi}.0 headers in {folder}: reinstall fmpy")
     return folder
 
 
@@ -144,26 +221,27 @@ def find_compiler(choice: str | None = None) -> Compiler:
     return _zig()
 
 
-def _loader_inputs(compiler: Compiler) -> bytes:
+def _loader_inputs(compiler: Compiler, fmi: int = 2) -> bytes:
     """What the compiled loader depends on: its source, the headers, the compiler (for the fingerprint)."""
     parts = [b"compiler\0", compiler.identity.encode()]
-    for name in LOADER_FILES:
+    for name in FACES[fmi].loader:
         parts += [b"loader/" + name.encode() + b"\0", (LOADER_DIR / name).read_bytes()]
-    for header in ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"):
-        parts += [header.encode() + b"\0", (fmi_headers() / header).read_bytes()]
+    for header in HEADERS[fmi]:
+        parts += [header.encode() + b"\0", (fmi_headers(fmi) / header).read_bytes()]
     return b"".join(parts)
 
 
-def compile_loader(out: Path, compiler: Compiler | None = None) -> Path:
-    """Compile the loader into the shared library ``out``."""
+def compile_loader(out: Path, compiler: Compiler | None = None, fmi: int = 2) -> Path:
+    """Compile the loader of FMI version ``fmi`` into the shared library ``out``."""
     compiler = compiler or find_compiler()
-    missing = [name for name in LOADER_FILES if not (LOADER_DIR / name).is_file()]
+    files = FACES[fmi].loader
+    missing = [name for name in files if not (LOADER_DIR / name).is_file()]
     if missing:
         raise BuildError(f"the FMU loader's source is missing ({', '.join(missing)} in {LOADER_DIR}): "
                          "reinstall abs-cosim")
-    sources = [str(LOADER_DIR / name) for name in LOADER_FILES if name.endswith(".c")]
+    sources = [str(LOADER_DIR / name) for name in files if name.endswith(".c")]
     cmd = [*compiler.command, "-shared", "-fPIC", "-O2", "-std=c11", "-Wall", "-fvisibility=hidden",
-           f"-I{fmi_headers()}", f"-I{LOADER_DIR}", "-o", str(out), *sources, "-ldl", "-lpthread"]
+           f"-I{fmi_headers(fmi)}", f"-I{LOADER_DIR}", "-o", str(out), *sources, "-ldl", "-lpthread"]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     if proc.returncode != 0 or not out.is_file():
         raise BuildError(f"compiling the FMU loader failed ({compiler.identity}):\n{' '.join(cmd)}\n"
@@ -172,32 +250,37 @@ def compile_loader(out: Path, compiler: Compiler | None = None) -> Path:
 
 
 def fingerprint(recipe: FmuRecipe, compiler: Compiler | None = None) -> str:
-    """SHA-256 over the pythonfmu version, the script and every bundled file (name and content), the
-    loader (source, headers, compiler) and the interpreter recorded in the FMU."""
-    import pythonfmu
+    """SHA-256 over the pythonfmu/pythonfmu3 version, the script and every bundled file (name and
+    content), the loader (source, headers, compiler) and the interpreter recorded in the FMU."""
+    from importlib.metadata import version
 
-    digest = hashlib.sha256(f"pythonfmu {pythonfmu.__version__}\n".encode())
+    face = recipe.face
+    digest = hashlib.sha256(f"{face.package} {version(face.package)}\n".encode())
     digest.update(" ".join(recipe.capability_flags).encode() + b"\0")
-    for name, path in [(recipe.script.name, recipe.script), *recipe.sources().items()]:
+    digest.update(recipe.script().encode() + b"\0")
+    for name, path in recipe.sources().items():
         digest.update(name.encode() + b"\0")
         digest.update(path.read_bytes())
-    digest.update(_loader_inputs(compiler or find_compiler()))
+    digest.update(_loader_inputs(compiler or find_compiler(), recipe.fmi))
     digest.update(b"python\0" + sys.executable.encode())
     return digest.hexdigest()
 
 
-def _install_loader(built: Path, model: str, loader: Path, out: Path) -> None:
-    """Copy the FMU ``built`` to ``out`` with the loader as its Linux binary and pythonfmu's library
-    next to it as ``pythonfmu_export.so``; record this interpreter in the resources."""
-    binary = f"binaries/linux64/{model}.so"
+def _install_loader(built: Path, recipe: FmuRecipe, loader: Path, out: Path) -> None:
+    """Copy the FMU ``built`` to ``out`` with the loader as its Linux binary and the export library next
+    to it; record this interpreter in the resources."""
+    face = recipe.face
+    binary = f"binaries/{face.linux}/{recipe.name}.so"
     with zipfile.ZipFile(built) as src, zipfile.ZipFile(out, "w") as dst:
         names = src.namelist()
         if binary not in names:
-            raise BuildError(f"pythonfmu's {built.name} has no {binary}")
+            raise BuildError(f"{face.package}'s {built.name} has no {binary}")
         for info in src.infolist():
+            if info.filename.startswith(face.drop):
+                continue
             data = src.read(info)
             if info.filename == binary:
-                moved = zipfile.ZipInfo(f"binaries/linux64/{EXPORT_LIBRARY}", info.date_time)
+                moved = zipfile.ZipInfo(f"binaries/{face.linux}/{face.export_library}", info.date_time)
                 own = zipfile.ZipInfo(binary, info.date_time)
                 for entry, content in ((moved, data), (own, loader.read_bytes())):
                     entry.compress_type = info.compress_type
@@ -211,18 +294,22 @@ def _install_loader(built: Path, model: str, loader: Path, out: Path) -> None:
 
 
 def check_sources() -> None:
-    if not (FMU_SOURCES / SHARED_SCRIPT).is_file():
+    if not all((FMU_SOURCES / name).is_file() for name in (SHARED_SCRIPT, *(f.script for f in FACES.values()))):
         raise BuildError(f"FMU sources not found at {FMU_SOURCES}: this installation of abs-cosim is "
                          f"incomplete; reinstall it (pip install abs-cosim, or pip install -e . in a checkout)")
 
 
-def _stage(recipe: FmuRecipe, folder: Path) -> list[str]:
-    """Copy the bundled files into ``folder``; returns the project arguments of ``pythonfmu build``."""
+def _stage(recipe: FmuRecipe, folder: Path) -> tuple[Path, list[str]]:
+    """Write the script and copy the bundled files into ``folder``; returns the script and the project
+    arguments of ``pythonfmu build``."""
     for name, path in recipe.sources().items():
         target = folder / name
         target.parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(path, target)
-    return [str(folder / SHARED_SCRIPT)] + [str(folder / p) for p in recipe.packages]
+    script = folder / f"{recipe.face.module(recipe.name)}.py"
+    script.write_text(recipe.script(), encoding="utf-8")
+    loose = [name for name in recipe.sources() if "/" not in name]
+    return script, [str(folder / name) for name in loose] + [str(folder / p) for p in recipe.packages]
 
 
 def _umask() -> int:
@@ -243,23 +330,22 @@ def build_fmu(recipe: FmuRecipe, out_dir: Path, force: bool = False) -> tuple[Pa
         return target, False
     with tempfile.TemporaryDirectory(prefix="abs-cosim-build-") as tmp:
         staged = Path(tmp) / "src"
-        project = _stage(recipe, staged)
-        shutil.copyfile(recipe.script, staged / recipe.script.name)
-        cmd = [sys.executable, "-m", "pythonfmu", "build", "-f", str(staged / recipe.script.name),
-               "-d", tmp, *recipe.capability_flags, *project]
+        script, project = _stage(recipe, staged)
+        cmd = [sys.executable, "-m", recipe.face.package, "build", "-f", str(script), "-d", tmp,
+               *recipe.capability_flags, *project]
         env = dict(os.environ, PYTHONPATH=str(staged), PYTHONDONTWRITEBYTECODE="1")
         proc = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=tmp)
         built = Path(tmp) / f"{recipe.name}.fmu"
         if proc.returncode != 0 or not built.exists():
-            raise BuildError(f"building {recipe.name}.fmu failed:\n{proc.stdout}{proc.stderr}")
-        loader = compile_loader(Path(tmp) / "loader.so", compiler)
+            raise BuildError(f"building {recipe.name}.fmu (FMI {recipe.fmi}.0) failed:\n{proc.stdout}{proc.stderr}")
+        loader = compile_loader(Path(tmp) / "loader.so", compiler, recipe.fmi)
         # replace atomically: a failed build never leaves a half-written FMU behind, and two builds
         # running at once in one folder each write their own temporary file
         fd, partial = tempfile.mkstemp(prefix=f".{recipe.name}.", suffix=".fmu.partial", dir=out_dir)
         os.close(fd)
         try:
             os.chmod(partial, 0o666 & ~_umask())   # mkstemp makes it 0600; an FMU is as readable as any file
-            _install_loader(built, recipe.name, loader, Path(partial))
+            _install_loader(built, recipe, loader, Path(partial))
             os.replace(partial, target)
         finally:
             if os.path.exists(partial):
@@ -273,14 +359,15 @@ def build_fmu(recipe: FmuRecipe, out_dir: Path, force: bool = False) -> tuple[Pa
 
 
 def build_all(out_dir: Path = DEFAULT_OUT, names: list[str] | None = None, force: bool = False,
-              progress=None) -> list[Path]:
-    """Build the FMUs ``names`` (default: all) and return their paths."""
-    unknown = sorted(set(names or ()) - set(RECIPES))
+              progress=None, fmi: int = 2) -> list[Path]:
+    """Build the FMI ``fmi`` FMUs ``names`` (default: all) into ``out_dir`` and return their paths."""
+    known = recipes(fmi)
+    unknown = sorted(set(names or ()) - set(known))
     if unknown:
-        raise BuildError(f"unknown FMU {', '.join(unknown)}; known: {', '.join(RECIPES)}")
+        raise BuildError(f"unknown FMU {', '.join(unknown)}; known: {', '.join(known)}")
     paths = []
-    for name in names or list(RECIPES):
-        path, built = build_fmu(RECIPES[name], Path(out_dir), force)
+    for name in names or list(known):
+        path, built = build_fmu(known[name], Path(out_dir), force)
         if progress:
             progress(f"{'built' if built else 'up to date'}: {path}")
         paths.append(path)

@@ -18,13 +18,15 @@ EXAMPLES = {
     "build": """examples:
   abs-cosim build                      # FMUs into build/fmus/, systems into build/ssp/
   abs-cosim build -o dist/abs          # FMUs into dist/abs/fmus/, systems into dist/abs/ssp/
-  abs-cosim build --force AbsRig       # rebuild one FMU even if it is up to date""",
+  abs-cosim build --force AbsRig       # rebuild one FMU even if it is up to date
+  abs-cosim build --fmi both           # also the FMI 3.0 FMUs (build/fmi3/fmus/) and systems (build/fmi3/ssp/)""",
     "run": """examples:
   abs-cosim run                                   # the paper's GSMC run, constant reference slip
   abs-cosim run pid-velocity --plot slip.png      # PID, velocity-dependent reference, a picture
   abs-cosim run --controller smc --v0 50 -o smc.csv
   abs-cosim run gsmc-constant --param plant.noise_power=0 --param controller.H=5
   abs-cosim run build/ssp/gpid-constant.ssp --algorithm gauss-seidel
+  abs-cosim run gsmc-constant --fmi 3             # the same run through the FMI 3.0 FMUs
 systems: pid|gpid|smc|gsmc - constant|velocity (e.g. gsmc-constant), or a .ssp/.ssd path""",
     "export": """examples:
   abs-cosim export gsmc-constant -o closed_loop.fmu     # the whole closed loop as one co-simulation FMU
@@ -190,40 +192,45 @@ def _system_name(system: str | None, controller: str | None, reference: str | No
     return f"{c}-{r}"
 
 
-def _prepare(system: str | None, controller: str | None, reference: str | None, quiet: bool = True):
-    """The SystemDescription to run: a named system (its template with the FMUs, built into
-    build/fmus/ of the current directory if needed) or the path of an .ssp, .ssd or SSP folder."""
-    from cosim.build import build_all
-    from cosim.paths import FMU_DIR, SSP_SOURCES
+def _prepare(system: str | None, controller: str | None, reference: str | None, quiet: bool = True,
+             fmi: int | None = None):
+    """The SystemDescription to run: a named system (its template with the FMUs of FMI version ``fmi``,
+    default 2, built into build/fmus/ or build/fmi3/fmus/ of the current directory if needed) or the
+    path of an .ssp, .ssd or SSP folder."""
+    from cosim.build import build_all, fmu_folder
+    from cosim.paths import BUILD, SSP_SOURCES
     from cosim.ssp import SspError, read_system
 
     if system and _is_path(system):
-        if controller or reference:
-            raise UsageError("--controller and --reference select a named system; they cannot change "
+        if controller or reference or fmi:
+            raise UsageError("--controller, --reference and --fmi select a named system; they cannot change "
                              f"the system file {system}")
         try:
             return read_system(system)
         except SspError as error:
             raise UsageError(str(error)) from None
     name = _system_name(system, controller, reference)
-    build_all(FMU_DIR, progress=None if quiet else print)
-    return read_system(SSP_SOURCES / name, fmu_dir=FMU_DIR)
+    fmus = fmu_folder(BUILD, fmi or 2)
+    build_all(fmus, progress=None if quiet else print, fmi=fmi or 2)
+    return read_system(SSP_SOURCES / name, fmu_dir=fmus)
 
 
 # -- commands -----------------------------------------------------------------------------------
 def cmd_build(args) -> int:
     from cosim import registry
-    from cosim.build import build_all
+    from cosim.build import FMI_CHOICES, build_all, fmu_folder
     from cosim.ssp import pack
 
     out = Path(args.output)
     if out.exists() and not out.is_dir():
         raise UsageError(f"-o {out}: not a folder")
-    build_all(out / "fmus", args.names or None, force=args.force, progress=print)
-    if not args.names:
-        for name in registry.SYSTEMS:
-            path, built = pack(name, out / "ssp", fmu_dir=out / "fmus")
-            print(f"{'packed' if built else 'up to date'}: {path}")
+    for fmi in FMI_CHOICES[args.fmi]:
+        fmus = fmu_folder(out, fmi)
+        build_all(fmus, args.names or None, force=args.force, progress=print, fmi=fmi)
+        if not args.names:
+            for name in registry.SYSTEMS:   # DIR/ssp, DIR/fmi3/ssp: beside the FMUs they carry
+                path, built = pack(name, fmus.parent / "ssp", fmu_dir=fmus)
+                print(f"{'packed' if built else 'up to date'}: {path}")
     return 0
 
 
@@ -240,7 +247,7 @@ def cmd_run(args) -> int:
         raise UsageError(f"--step {args.step!r} is not allowed: the communication step must be > 0 s")
     if args.v0 is not None and not (math.isfinite(args.v0) and 0 <= args.v0 <= 360):
         raise UsageError(f"--v0 {args.v0!r} is not allowed: the initial speed must be in [0, 360] km/h")
-    with _prepare(args.system, args.controller, args.reference) as system:
+    with _prepare(args.system, args.controller, args.reference, fmi=args.fmi) as system:
         params = _parse_params(args.param, list(system.components))
         if args.v0 is not None:
             params.setdefault("plant", {})["v0"] = args.v0 / 3.6
@@ -458,6 +465,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", default="build", metavar="DIR",
                    help="output folder: FMUs into DIR/fmus, packed systems into DIR/ssp (default: build)")
     p.add_argument("--force", action="store_true", help="rebuild even if up to date")
+    p.add_argument("--fmi", choices=("2", "3", "both"), default="2",
+                   help="FMI version of the FMUs: 2 (default; DIR/fmus, DIR/ssp), 3 (DIR/fmi3/fmus, DIR/fmi3/ssp) "
+                        "or both")
 
     p = add("run", cmd_run, "co-simulate a system through its FMUs at 1 ms and print its metrics")
     p.add_argument("system", nargs="?", help="system name (default gsmc-constant) or a .ssp/.ssd path")
@@ -474,6 +484,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--step", type=float, help="[s] communication step (default: the SSD's, 1 ms)")
     p.add_argument("-o", "--output", help="results CSV (time first, columns component.variable); a failed or interrupted run writes its rows to OUTPUT.failed.csv / OUTPUT.interrupted.csv instead")
     p.add_argument("--plot", help="PNG of slip, reference, speeds and torque over time")
+    p.add_argument("--fmi", type=int, choices=(2, 3),
+                   help="FMI version of a named system's FMUs (default 2; 3 runs the FMI 3.0 variants)")
 
     p = add("export", cmd_export, "export a system as one co-simulation FMU (fmpy container FMU)")
     p.add_argument("system", nargs="?", help="system name (default gsmc-constant) or a .ssp/.ssd path")

@@ -6,7 +6,6 @@ adds which FMU failed, in which call, at which time, and the FMU's own log messa
 """
 from __future__ import annotations
 
-import ctypes
 import shutil
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
@@ -14,6 +13,7 @@ from typing import Any, Iterable, Mapping, Sequence
 from . import interrupts
 from .contract import Getter, Setter, Stepper
 from .files import unpack_folder
+from .fmi_api import api_for
 from .values import Variable, convert
 
 #: True once this process has loaded a pythonfmu FMU (see :func:`exit_process`).
@@ -44,7 +44,6 @@ def exit_process(code: int) -> None:
     sys.exit(code)
 
 
-_CTYPES = {"Real": ctypes.c_double, "Integer": ctypes.c_int, "Boolean": ctypes.c_int}
 STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 
 
@@ -55,7 +54,8 @@ class FmuError(RuntimeError):
         self.instance, self.call, self.status, self.time, self.log = instance, call, status, time, log
         when = "" if time is None else f" at t = {time:.6g} s"
         why = f": {log[-1]}" if log else ""
-        super().__init__(f"{instance}: {call} returned fmi2{status.capitalize()}{when}{why}")
+        prefix = call[:4] if call.startswith(("fmi2", "fmi3")) else "fmi2"
+        super().__init__(f"{instance}: {call} returned {prefix}{status.capitalize()}{when}{why}")
 
 
 class FmuSlave:
@@ -88,8 +88,12 @@ class FmuSlave:
             raise ValueError(f"{instance_name}: {path} is not a valid FMU: {why}") from None
         if self.md.coSimulation is None:
             raise ValueError(f"{instance_name}: {path} is not a co-simulation FMU")
+        try:
+            self.api = api_for(self.md)      # FMI 2.0 or 3.0, decided here once
+        except ValueError as error:
+            raise ValueError(f"{instance_name}: {path}: {error}") from None
         self.variables: dict[str, Variable] = {
-            v.name: Variable(v.name, v.valueReference, v.type, v.causality, v.variability,
+            v.name: Variable(v.name, v.valueReference, self.api.type_name(v.type), v.causality, v.variability,
                              getattr(v, "unit", None) or (v.declaredType.unit if v.declaredType else None),
                              v.start)
             for v in self.md.modelVariables
@@ -105,33 +109,25 @@ class FmuSlave:
 
     def _load(self, path: Path, instance_name: str) -> None:
         from fmpy import extract
-        from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, defaultCallbacks
 
         try:
             extract(str(path), self._dir)
         except Exception as error:
             raise ValueError(f"{instance_name}: {path} cannot be unpacked: {error}") from None
 
-        def logger(_env, _name, status, category, message):
-            text = message.decode("utf-8", "replace") if message else ""
+        def record(status: int, text: str) -> None:
             label = STATUS[status] if 0 <= status < len(STATUS) else str(status)
             self.log.append(f"[{label}] {text}")
             if self.echo:
                 print(f"[{self.name}] [{label}] {text}")
 
-        self._logger = fmi2CallbackLoggerTYPE(logger)
-        self._callbacks = fmi2CallbackFunctions()
-        self._callbacks.logger = self._logger
-        self._callbacks.allocateMemory = defaultCallbacks.allocateMemory
-        self._callbacks.freeMemory = defaultCallbacks.freeMemory
         try:
-            self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._dir,
-                                 modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance_name)
+            self.fmu = self.api.open(self.md, self._dir, instance_name)
         except Exception as error:       # no binary for this platform, a library that does not load
             raise ValueError(f"{instance_name}: {path}: the FMU's library cannot be loaded: {error}") from None
         global _loaded
         _loaded = True
-        self._call("fmi2Instantiate", lambda: self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True))
+        self._call(self.api.call("Instantiate"), lambda: self.api.instantiate(self.fmu, record))
         self._alive = True
 
     # -- errors -----------------------------------------------------------------------------------
@@ -175,26 +171,25 @@ class FmuSlave:
             vrs.append(var.vr)
             vals.append(convert(var, value))
         for kind, (vrs, vals) in by_type.items():
-            setter = getattr(self.fmu, f"set{kind}")
-            self._call(f"fmi2Set{kind}", lambda: setter(vrs, vals))
+            self._call(self.api.call("Set", kind), lambda: self.api.set(self.fmu, kind, vrs, vals))
 
     def get_values(self, names: Iterable[str]) -> dict[str, Any]:
         out = {}
         for name in names:
             var = self.variable(name)
-            getter = getattr(self.fmu, f"get{var.type}")
-            out[name] = self._call(f"fmi2Get{var.type}", lambda: getter([var.vr]))[0]
+            read = lambda: self.api.get(self.fmu, var.type, [var.vr])  # noqa: E731
+            out[name] = self._call(self.api.call("Get", var.type), read)[0]
         return out
 
     def setup(self, start_time: float = 0.0, stop_time: float | None = None) -> None:
         self.time = start_time
-        self._call("fmi2SetupExperiment", lambda: self.fmu.setupExperiment(startTime=start_time, stopTime=stop_time))
+        self._call(self.api.call("SetupExperiment"), lambda: self.api.setup(self.fmu, start_time, stop_time))
 
     def enter_initialization(self) -> None:
-        self._call("fmi2EnterInitializationMode", self.fmu.enterInitializationMode)
+        self._call(self.api.call("EnterInitializationMode"), lambda: self.api.enter_initialization(self.fmu))
 
     def exit_initialization(self) -> None:
-        self._call("fmi2ExitInitializationMode", self.fmu.exitInitializationMode)
+        self._call(self.api.call("ExitInitializationMode"), self.fmu.exitInitializationMode)
 
     def initialize(self, parameters: dict[str, Any] | None = None, start_time: float = 0.0,
                    stop_time: float | None = None) -> None:
@@ -206,16 +201,17 @@ class FmuSlave:
 
     def do_step(self, time: float, step: float) -> None:
         self.time = time
-        self._call("fmi2DoStep", lambda: self.fmu.doStep(currentCommunicationPoint=time, communicationStepSize=step))
+        self._call(self.api.call("DoStep"),
+                   lambda: self.fmu.doStep(currentCommunicationPoint=time, communicationStepSize=step))
 
     def reset(self) -> None:
         """fmi2Reset: the instance back to its state right after fmi2Instantiate (every variable at its
         start value), its log emptied, ready for ``setup`` again; used to reuse one instance for many
         runs (``cosim.sweep``). Not allowed after fmi2Fatal (FmuError)."""
         if self._fatal or not self._alive:
-            raise FmuError(self.name, "fmi2Reset", "fatal" if self._fatal else "error",
+            raise FmuError(self.name, self.api.call("Reset"), "fatal" if self._fatal else "error",
                            self.time, ["the instance cannot be reset"])
-        self._call("fmi2Reset", self.fmu.reset)
+        self._call(self.api.call("Reset"), self.fmu.reset)
         self.log.clear()
         self.time = None
 
@@ -251,36 +247,25 @@ class FmuSlave:
     def getter(self, kind: str, names: Sequence[str]) -> Getter:
         """A function returning the ``kind`` (Real, Integer, Boolean) variables ``names`` as a list,
         with one fmi2Get<kind> call."""
-        return self._batch(f"Get{kind}", names, _CTYPES[kind])
+        return self._batch("Get", kind, names)
 
     def setter(self, kind: str, names: Sequence[str]) -> Setter:
         """A function setting the ``kind`` variables ``names`` from a sequence, with one fmi2Set<kind> call."""
-        return self._batch(f"Set{kind}", names, _CTYPES[kind])
+        return self._batch("Set", kind, names)
 
-    def _batch(self, kind: str, names: Sequence[str], ctype) -> Any:
-        """One FMI call per use, straight to the shared library (fmpy's wrapper costs ~6 us a call);
-        the status is checked here as fmpy would: above fmi2Warning raises :class:`FmuError`.
-
-        The call goes through a function pointer of its own without ``argtypes``, every argument
-        already a ctypes object of the C type (component pointer, value-reference and value arrays,
-        ``size_t`` count): ctypes then converts nothing per call (0.2-0.3 us less per call than with
-        ``argtypes``). fmpy's own function object of the library is left as fmpy set it up."""
-        vrs = [self.variable(n).vr for n in names]
-        n = len(vrs)
-        vr_array = (ctypes.c_uint * n)(*vrs)
-        values = (ctype * n)()
-        fn = ctypes.cast(getattr(self.fmu.dll, f"fmi2{kind}"), ctypes.CFUNCTYPE(ctypes.c_int))
-        fn.argtypes = None  # type: ignore[assignment]  # ctypes: None turns argument checks off
-        component = ctypes.c_void_p(self.fmu.component)
-        count = ctypes.c_size_t(n)
-        name = f"fmi2{kind}"
+    def _batch(self, direction: str, kind: str, names: Sequence[str]) -> Any:
+        """One FMI call per use, straight to the shared library (fmpy's wrapper costs ~6 us a call;
+        :meth:`cosim.fmi_api.FmiApi.batch`); the status is checked here as fmpy would: above Warning
+        raises :class:`FmuError`."""
+        fn, args, values = self.api.batch(self.fmu, direction, kind, [self.variable(n).vr for n in names])
+        name = self.api.call(direction, kind)
 
         def fail(status):
             self._fail(name, status, self.time)
 
-        if kind.startswith("Get"):
+        if direction == "Get":
             def get():
-                status = fn(component, vr_array, count, values)
+                status = fn(*args)
                 if status > 1:
                     fail(status)
                 return values[:]
@@ -288,22 +273,19 @@ class FmuSlave:
 
         def set_(vals):
             values[:] = vals
-            status = fn(component, vr_array, count, values)
+            status = fn(*args)
             if status > 1:
                 fail(status)
         return set_
 
     def stepper(self) -> Stepper:
-        """``do_step(time, step)`` straight to fmi2DoStep (status checked as in :meth:`_batch`)."""
-        fn = self.fmu.dll.fmi2DoStep
-        fn.restype = ctypes.c_int
-        fn.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int]
-        component = self.fmu.component
+        """``do_step(time, step)`` straight to the library's DoStep (status checked as in :meth:`_batch`)."""
+        fn, component, tail = self.api.stepper(self.fmu)
+        name = self.api.call("DoStep")
 
         def do_step(time, step):
             self.time = time
-            status = fn(component, time, step, 1)
+            status = fn(component, time, step, *tail)
             if status > 1:
-                self._fail("fmi2DoStep", status, time)
+                self._fail(name, status, time)
         return do_step
-

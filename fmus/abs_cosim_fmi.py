@@ -1,23 +1,27 @@
-"""Shared FMI machinery of the abs-cosim FMUs (bundled into every FMU; keep it identical across them).
+"""The FMU adapter of the abs-cosim FMUs, for FMI 2.0 and FMI 3.0 alike (bundled into every FMU; keep it
+identical across them).
 
-An FMU adapter subclasses :class:`CoreSlave`, lists its variables as :class:`Var` descriptions and
-says how to build its core object from the parameters. This module then
+A model (``fmus/<Model>.py``) subclasses :class:`RigModel`, :class:`ControllerModel` or
+:class:`ReferenceModel`, names its core class and description, and so lists its variables as
+:class:`Var` descriptions. An FMI face (``abs_cosim_fmi2.Face`` over pythonfmu, ``abs_cosim_fmi3.Face``
+over pythonfmu3) supplies the variable classes, the enumerations, the log and the model description of
+its FMI version; ``cosim.build`` writes the script that joins a model and a face into one class. This
+module then
 
 * declares every variable with its unit (``UnitDefinitions`` are added to the model description),
-* writes ``ModelStructure`` with the real output dependencies and ``InitialUnknowns`` (so that
-  ``fmpy validate`` accepts the outputs as ``initial="calculated"``),
+* gives the faces the real output dependencies for ``ModelStructure`` (so that ``fmpy validate``
+  accepts the outputs as ``initial="calculated"``),
 * builds the core when the FMU leaves initialization mode, so that parameters set after instantiation
   take effect and the outputs are right at t = 0,
-* gives a deterministic GUID (from the model name, the project version and the variable table), and
+* gives a deterministic GUID / instantiation token (from the model name, the project version, the
+  variable table and the FMI version), and
 * for models with direct feedthrough (``FEEDTHROUGH = True``), recomputes the outputs from the current
   inputs when they are read after an input was set, and otherwise returns the value held since the
   last step (the sampling convention of ``cosim``).
 
-The pythonfmu defects this module works around (stray reference decrements of the script's globals,
-fatal errors, capability flags, the model description, the cost per call): docs/PYTHONFMU.md.
+The pythonfmu and pythonfmu3 defects the adapter works around: docs/PYTHONFMU.md.
 
-Call sequences of other hosts (every one legal in FMI 2.0; docs/HOSTS.md):
-
+Call sequences of other hosts (every one legal in FMI 2.0 and 3.0; docs/HOSTS.md):
 * **Parameters set in Initialization Mode** (ecos sets them after fmi2EnterInitializationMode and reads
   outputs before leaving) mark the core stale; the next read there rebuilds it from the parameters, so
   outputs read in Initialization Mode always reflect every parameter set so far. A parameter that
@@ -36,16 +40,17 @@ Call sequences of other hosts (every one legal in FMI 2.0; docs/HOSTS.md):
 * **Start values** are written with ``repr`` (shortest exact form), not pythonfmu's 16 digits, so a host
   that sets every start value from the model description sets the exact default.
 
-Errors: a bad parameter raises in ``exit_initialization_mode`` (pythonfmu reports fmi2Fatal with the
-message, which names the variable and its allowed range, in the FMU log). A bad input or a failed step
-is logged at error level and refused with fmi2Discard; the state is left as it was before the step.
+Errors: a bad parameter raises in ``exit_initialization_mode`` (the export library reports Fatal with
+the message, which names the variable and its allowed range, in the FMU log). A bad input or a failed
+step is logged at error level and refused with Discard; the state is left as it was before the step.
 So is a step that is NaN, infinite or negative, or one that does not start where the previous one
-ended (:meth:`CoreSlave.check_step`). fmi2GetFMUstate/fmi2SetFMUstate deep-copy the instance's state
-(:meth:`CoreSlave._get_fmu_state`); :meth:`CoreSlave.capabilities` gives the matching capability
-flags (pythonfmu's build takes them from its command line: ``--handle-state``, ``--no-variable-step``).
+ended (:meth:`CoreModel.check_step`). Getting and setting the FMU state deep-copy the instance's state
+(:meth:`CoreModel._get_fmu_state`); :meth:`CoreModel.capabilities` gives the matching capability
+flags.
 """
 from __future__ import annotations
 
+import copy
 import math
 import operator
 import sys
@@ -54,19 +59,13 @@ from dataclasses import dataclass
 from typing import Any
 from xml.etree.ElementTree import Element, SubElement
 
-from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real, String
-from pythonfmu.enums import Fmi2Status
-from pythonfmu.default_experiment import DefaultExperiment
-
 from plant.units import UNITS
 from plant.version import __version__
 
-#: One reference to the script module's globals per instance (docs/PYTHONFMU.md#stray-decref).
-_PINNED: list = []
 #: (class, FMI type, value references...) -> a function returning those variables of an instance as a
-#: list (pythonfmu reads the result with PyList_GetItem): one ``operator.attrgetter`` on the core when
-#: every variable is an output. Built at the first read of a batch; the value references of a class
-#: are the same in every instance (registered in the order of ``VARIABLES``).
+#: list (the export libraries read the result with PyList_GetItem): one ``operator.attrgetter`` on the
+#: core when every variable is an output. Built at the first read of a batch; the value references of a
+#: class are the same in every instance (registered in the order of ``VARIABLES``).
 _BATCHES: dict = {}
 
 _NS = uuid.UUID("5d0c5f6e-8a8e-4c59-9d5e-2f1f6a0b4a11")
@@ -84,24 +83,11 @@ class Var:
     tunable: bool = False
 
 
-class _UnitReal(Real):
-    def __init__(self, name: str, unit: str = "", **kwargs):
-        super().__init__(name, **kwargs)
-        if unit not in UNITS and unit not in ("", "1"):
-            raise ValueError(f"unit {unit!r} of {name} has no definition in plant.units.UNITS")
-        self._unit = unit if unit in UNITS else ""
-
-    def to_xml(self) -> Element:
-        node = super().to_xml()
-        real = node.find("Real")
-        if self._unit:
-            real.set("unit", self._unit)
-        if self.start is not None:
-            real.set("start", repr(float(self.start)))
-        return node
-
-
-_TYPES = {bool: Boolean, int: Integer, float: _UnitReal, str: String}
+def declared_unit(name: str, unit: str) -> str:
+    """The unit written for a real variable: one of ``plant.units.UNITS``, or "" for none and "1"."""
+    if unit not in UNITS and unit not in ("", "1"):
+        raise ValueError(f"unit {unit!r} of {name} has no definition in plant.units.UNITS")
+    return unit if unit in UNITS else ""
 
 
 def plant_parameter_vars(table, skip: tuple[str, ...] = ()) -> tuple[Var, ...]:
@@ -147,112 +133,111 @@ def port_vars(ports: dict, causality: str, booleans: tuple[str, ...] = ()) -> tu
                  for name, (unit, text) in ports.items())
 
 
-class CoreSlave(Fmi2Slave):
-    """Base of every abs-cosim FMU: variables from a table, a core built from the parameters.
+def unit_definitions(variables: tuple[Var, ...]) -> Element | None:
+    """``UnitDefinitions`` of the units the real variables use (the same element in FMI 2.0 and 3.0)."""
+    used = sorted({v.unit for v in variables if v.unit in UNITS and isinstance(v.start, float)})
+    if not used:
+        return None
+    units = Element("UnitDefinitions")
+    for unit in used:
+        node = SubElement(units, "Unit", name=unit)
+        attrib = {k: (repr(float(x)) if k == "factor" else str(int(x))) for k, x in UNITS[unit].items()}
+        SubElement(node, "BaseUnit", attrib)
+    return units
+
+
+class CoreModel:
+    """Base of every abs-cosim model: variables from a table, a core built from the parameters.
 
     Subclasses set ``VARIABLES`` and ``DESCRIPTION`` and implement :meth:`make_core`, :meth:`compute`
     (outputs from the core and the inputs, without changing the core's state) and :meth:`advance`
-    (one communication step).
+    (one communication step). The FMI face (mixed in before this class, with its export library's
+    slave class after it) sets ``FMI_VERSION``, ``TYPES``, ``KINDS``, the three enumerations and
+    :meth:`log_error`.
     """
 
     VARIABLES: tuple[Var, ...] = ()
     DESCRIPTION = ""
     FEEDTHROUGH = False
     STEP_SIZE = 1e-3
-
-    def __init_subclass__(cls, **kwargs):
-        super().__init_subclass__(**kwargs)
-        # runs while the script module is imported, before pythonfmu's first stray decrement (docs/PYTHONFMU.md)
-        module = sys.modules.get(cls.__module__)
-        if module is not None:
-            _PINNED.append(vars(module))
+    # -- from the face --
+    FMI_VERSION = 0
+    TYPES: dict = {}          # Python type of a start value -> the face's variable class
+    KINDS: tuple = ()         # the face's variable classes, one per FMI type
+    CAUSALITY: Any = None
+    VARIABILITY: Any = None
+    INITIAL: Any = None
 
     def __init__(self, **kwargs):
-        module = sys.modules.get(type(self).__module__)
-        if module is not None and kwargs.get("instance_name") != "dummyInstance":
-            _PINNED.extend((vars(module), vars(module)))
         super().__init__(**kwargs)
         name = type(self).__name__
         self.description = f"{self.DESCRIPTION} (abs-cosim {__version__})"
         self.version = __version__
         self.author = "abs-cosim"
         self.license = "MIT"
-        self.default_experiment = DefaultExperiment(start_time=0.0, step_size=self.STEP_SIZE)
         table = ";".join(f"{v.name}:{v.causality}:{type(v.start).__name__}:{v.unit}" for v in self.VARIABLES)
-        self.guid = uuid.uuid5(_NS, f"{name}/{__version__}/{table}")
+        flavour = "" if self.FMI_VERSION == 2 else f"/fmi{self.FMI_VERSION}"
+        self.guid = uuid.uuid5(_NS, f"{name}/{__version__}/{table}{flavour}")
         self._dirty = False
         self._initializing = False     # in Initialization Mode
         self._stale = False            # a parameter was set there since the core was built
         self._next_point: float | None = None   # where the next communication step must start
         self._last_step = 0.0
-        for var in self.VARIABLES:
-            self._declare(var)
+        self.declare_variables()
         self._tables()
         self.core = self.make_core(self.parameters())
         self.compute()
 
+    def log_error(self, message: str) -> None:
+        raise NotImplementedError
+
     # -- declaration ------------------------------------------------------------------------------
+    def declare_variables(self) -> None:
+        """Register every variable of ``VARIABLES`` (value references 0, 1, ... in that order)."""
+        for var in self.VARIABLES:
+            self._declare(var)
+
     def _declare(self, var: Var) -> None:
-        cls = _TYPES[type(var.start)]
-        extra = {"unit": var.unit} if cls is _UnitReal else {}
+        cls = self.TYPES[type(var.start)]
+        real = isinstance(var.start, float)
+        extra = {"unit": var.unit} if real else {}
         name = var.name
+        C, V = self.CAUSALITY, self.VARIABILITY
         if var.causality == "output":
-            self.register_variable(cls(name, causality=Fmi2Causality.output, variability=(
-                Fmi2Variability.continuous if cls is _UnitReal else Fmi2Variability.discrete),
-                initial=Fmi2Initial.calculated, description=var.description,
-                getter=lambda: self._output(name), **extra))
+            self.register_variable(cls(name, causality=C.output, variability=V.continuous if real else V.discrete,
+                                       initial=self.INITIAL.calculated, description=var.description,
+                                       getter=lambda: self._output(name), **extra))
             return
         setattr(self, name, var.start)
         if var.causality == "input":
             def setter(value, name=name):
                 setattr(self, name, value)
                 self._dirty = True
-            self.register_variable(cls(name, start=var.start, causality=Fmi2Causality.input,
-                                       variability=(Fmi2Variability.continuous if cls is _UnitReal
-                                                    else Fmi2Variability.discrete),
+            self.register_variable(cls(name, start=var.start, causality=C.input,
+                                       variability=V.continuous if real else V.discrete,
                                        description=var.description, setter=setter, **extra))
         else:
             def setter(value, name=name):
                 setattr(self, name, value)
                 if self._initializing:
                     self._stale = True
-            self.register_variable(cls(name, start=var.start, causality=Fmi2Causality.parameter,
-                                       variability=(Fmi2Variability.tunable if var.tunable
-                                                    else Fmi2Variability.fixed),
-                                       initial=Fmi2Initial.exact, description=var.description,
+            self.register_variable(cls(name, start=var.start, causality=C.parameter,
+                                       variability=V.tunable if var.tunable else V.fixed,
+                                       initial=self.INITIAL.exact, description=var.description,
                                        setter=setter, **extra))
 
-    def to_xml(self, model_options: dict | None = None) -> Element:
-        root = super().to_xml({**(model_options or {}), **self.capabilities()})
-        used = sorted({v.unit for v in self.VARIABLES if v.unit in UNITS and isinstance(v.start, float)})
-        if used:
-            units = Element("UnitDefinitions")
-            for unit in used:
-                base = dict(UNITS[unit])
-                node = SubElement(units, "Unit", name=unit)
-                attrib = {k: (repr(float(x)) if k == "factor" else str(int(x))) for k, x in base.items()}
-                SubElement(node, "BaseUnit", attrib)
-            root.insert(list(root).index(root.find("CoSimulation")) + 1, units)
-        structure = root.find("ModelStructure")
-        for child in list(structure):
-            structure.remove(child)
-        index = {v.name: i + 1 for i, v in enumerate(self.vars.values())}
-        inputs = " ".join(str(index[v.name]) for v in self.VARIABLES if v.causality == "input")
-        outputs = [v for v in self.VARIABLES if v.causality == "output"]
-        if outputs:
-            deps = inputs if self.FEEDTHROUGH else ""
-            node = SubElement(structure, "Outputs")
-            for v in outputs:
-                SubElement(node, "Unknown", index=str(index[v.name]), dependencies=deps)
-            node = SubElement(structure, "InitialUnknowns")
-            for v in outputs:
-                SubElement(node, "Unknown", index=str(index[v.name]))
-        return root
+    def output_dependencies(self) -> list[tuple[int, list[int]]]:
+        """(value reference, value references it depends on) of every output, for ``ModelStructure``:
+        the inputs for a model with direct feedthrough, none otherwise."""
+        by_name = {v.name: vr for vr, v in self.vars.items()}
+        inputs = [by_name[v.name] for v in self.VARIABLES if v.causality == "input"]
+        return [(by_name[v.name], inputs if self.FEEDTHROUGH else [])
+                for v in self.VARIABLES if v.causality == "output"]
 
-    # -- fast access: pythonfmu checks each variable's type with an ABC isinstance on every call ----
+    # -- fast access: the export libraries check each variable's type with an ABC isinstance per call --
     def _tables(self) -> None:
         """Per FMI type: value reference -> (reads from the core?, attribute name), and the setters."""
-        kinds = (Real, Integer, Boolean, String)
+        kinds = self.KINDS
         outputs = {v.name for v in self.VARIABLES if v.causality == "output"}
         self._get = {kind: {} for kind in kinds}
         self._set = {kind: {} for kind in kinds}
@@ -301,30 +286,6 @@ class CoreSlave(Fmi2Slave):
             raise TypeError(f"variable with valueReference={error.args[0]} is not a settable "
                             f"{kind.__name__}") from None
 
-    def get_real(self, vrs):
-        return self._fast_get(Real, vrs)
-
-    def get_integer(self, vrs):
-        return self._fast_get(Integer, vrs)
-
-    def get_boolean(self, vrs):
-        return self._fast_get(Boolean, vrs)
-
-    def get_string(self, vrs):
-        return self._fast_get(String, vrs)
-
-    def set_real(self, vrs, values):
-        self._fast_set(Real, vrs, values)
-
-    def set_integer(self, vrs, values):
-        self._fast_set(Integer, vrs, values)
-
-    def set_boolean(self, vrs, values):
-        self._fast_set(Boolean, vrs, values)
-
-    def set_string(self, vrs, values):
-        self._fast_set(String, vrs, values)
-
     # -- values -----------------------------------------------------------------------------------
     def parameters(self) -> dict[str, Any]:
         return {v.name: getattr(self, v.name) for v in self.VARIABLES if v.causality == "parameter"}
@@ -366,7 +327,7 @@ class CoreSlave(Fmi2Slave):
         self._rebuild()
 
     def exit_initialization_mode(self):
-        # the core is built once more from the final parameters: a bad one raises here (fmi2Fatal)
+        # the core is built once more from the final parameters: a bad one raises here (Fatal)
         self._initializing = self._stale = False
         self.core = self.make_core(self.parameters())
         self._refresh()
@@ -374,14 +335,13 @@ class CoreSlave(Fmi2Slave):
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if step_size == 0.0:
-            # FMI 2.0 allows a zero-length step: nothing changes
+            # FMI allows a zero-length step: nothing changes
             return True
         try:
             self.check_step(current_time, step_size)
             self.advance(current_time, step_size)
         except (ValueError, ArithmeticError) as error:
-            self.log(f"{type(self).__name__} refused the step at t = {current_time:.6g} s: {error}",
-                     Fmi2Status.error)
+            self.log_error(f"{type(self).__name__} refused the step at t = {current_time:.6g} s: {error}")
             return False
         self.stepped(current_time, step_size)
         self._dirty = False
@@ -393,15 +353,23 @@ class CoreSlave(Fmi2Slave):
     TIME_TOLERANCE = 1e-6
 
     @classmethod
-    def capabilities(cls) -> dict[str, bool]:
-        """The CoSimulation capability flags, as they are: fmi2GetFMUstate/fmi2SetFMUstate restore
-        everything (:meth:`_get_fmu_state`); serialising a state is not supported; a sampled block
-        refuses every step but its sample time, so it cannot handle a variable step."""
-        return {"canGetAndSetFMUstate": True, "canSerializeFMUstate": False,
-                "canHandleVariableCommunicationStepSize": not getattr(cls, "SAMPLE_TIME", None)}
+    def capabilities(cls, fmi: int = 2) -> dict[str, Any]:
+        """The CoSimulation capability flags of FMI version ``fmi``, as they are: getting and setting the
+        FMU state restore everything (:meth:`_get_fmu_state`); serialising a state is not supported; a
+        sampled block refuses every step but its sample time, so it cannot handle a variable step, and
+        (FMI 3.0) its fixed internal step is the default sample time."""
+        sample_time = getattr(cls, "SAMPLE_TIME", None)
+        if fmi == 2:
+            return {"canGetAndSetFMUstate": True, "canSerializeFMUstate": False,
+                    "canHandleVariableCommunicationStepSize": not sample_time}
+        caps: dict[str, Any] = {"canGetAndSetFMUState": True, "canSerializeFMUState": False,
+                                "canHandleVariableCommunicationStepSize": not sample_time}
+        if sample_time:
+            caps["fixedInternalStepSize"] = next(v.start for v in cls.VARIABLES if v.name == sample_time)
+        return caps
 
     def check_step(self, current_time: float, step_size: float) -> None:
-        """ValueError (the step is refused with fmi2Discard) for a step that is not a finite number
+        """ValueError (the step is refused with Discard) for a step that is not a finite number
         >= 0, a communication point that is not finite, or one that is not the previous point plus the
         previous step (going back or jumping ahead): the model has no way to represent either."""
         if not (isinstance(step_size, float) and math.isfinite(step_size) and step_size >= 0.0):
@@ -420,23 +388,19 @@ class CoreSlave(Fmi2Slave):
         self._next_point = current_time + step_size
         self._last_step = step_size
 
-    #: Attributes of an instance that are not its state (pythonfmu's tables, the log, identity).
+    #: Attributes of an instance that are not its state (the export library's tables, the log, identity).
     _NOT_STATE = frozenset({"vars", "log_queue", "_get", "_set", "instance_name", "resources", "visible",
                             "guid", "author", "license", "version", "copyright", "modelName", "description",
-                            "default_experiment"})
+                            "default_experiment", "event_indicators", "type_definitions", "units"})
 
     def _get_fmu_state(self):
-        """fmi2GetFMUstate: a deep copy of everything the instance computes with (the core with its
+        """Get FMU state: a deep copy of everything the instance computes with (the core with its
         random generator, parameters, inputs, pending flags, the next communication point)."""
-        import copy
-
         return copy.deepcopy({k: v for k, v in vars(self).items() if k not in self._NOT_STATE})
 
     def _set_fmu_state(self, state):
-        """fmi2SetFMUstate: back to a state from :meth:`_get_fmu_state` (copied again, so one state
+        """Set FMU state: back to a state from :meth:`_get_fmu_state` (copied again, so one state
         can be restored any number of times)."""
-        import copy
-
         for key, value in copy.deepcopy(state).items():
             setattr(self, key, value)
         for key in [k for k in vars(self) if k not in self._NOT_STATE and k not in state]:
@@ -471,13 +435,13 @@ class CoreSlave(Fmi2Slave):
         raise NotImplementedError
 
 
-class SampledSlave(CoreSlave):
+class SampledModel(CoreModel):
     """A sampled block with direct feedthrough: the reference slip and the four controllers.
 
     The core has ``evaluate(*inputs)`` (output from the state and the inputs, state unchanged),
     ``commit()`` (advance the state with the inputs of the last evaluate) and ``outputs()``.
     ``INPUT_NAMES`` lists the inputs in the order of ``evaluate``. When ``SAMPLE_TIME`` names a
-    parameter, a communication step other than that sample time is refused (logged, fmi2Discard).
+    parameter, a communication step other than that sample time is refused (logged, Discard).
 
     A bad input (NaN) found while the outputs are read is logged at error level; the read returns the
     outputs held from the last good evaluation (never a NaN) and the next step is refused.
@@ -518,7 +482,7 @@ class SampledSlave(CoreSlave):
             self._error = None
         except (ValueError, ArithmeticError) as error:
             self._error = str(error)
-            self.log(f"{type(self).__name__}: {error}; the outputs keep their last values", Fmi2Status.error)
+            self.log_error(f"{type(self).__name__}: {error}; the outputs keep their last values")
         self._dirty = False
 
     def advance(self, current_time, step_size):
@@ -542,9 +506,7 @@ class SampledSlave(CoreSlave):
         self.core.commit()
 
 
-
-
-class ControllerSlave(SampledSlave):
+class ControllerModel(SampledModel):
     """A wheel-slip controller FMU: set ``CORE`` to a ``controllers`` class; the variables follow from
     ``controllers.base.INPUTS``/``OUTPUTS`` and the class's ``PARAMETERS`` table."""
 
@@ -559,7 +521,7 @@ class ControllerSlave(SampledSlave):
                          *table_vars(cls.CORE.PARAMETERS))
 
 
-class ReferenceSlave(SampledSlave):
+class ReferenceModel(SampledModel):
     """The reference-slip FMU: input ``vehicle_speed``, outputs of ``controllers.reference.OUTPUTS``."""
 
     def __init_subclass__(cls, **kwargs):
@@ -571,7 +533,7 @@ class ReferenceSlave(SampledSlave):
                          *port_vars(OUTPUTS, "output"), *table_vars(cls.CORE.PARAMETERS))
 
 
-class RigSlave(CoreSlave):
+class RigModel(CoreModel):
     """The rig FMU: set ``CORE`` to ``plant.system.RigSystem``; input ``brake_torque``, its outputs and
     every parameter of ``plant.parameters.RIG_PARAMETERS``."""
 

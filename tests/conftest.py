@@ -40,3 +40,11 @@ def fmus():
     from cosim.build import build_all
 
     return {p.stem: p for p in build_all(ROOT / "build" / "fmus")}
+
+
+@pytest.fixture(scope="session")
+def fmus3():
+    """Name -> path of every FMI 3.0 FMU (``abs-cosim build --fmi 3`` into build/fmi3/fmus)."""
+    from cosim.build import build_all, fmu_folder
+
+    return {p.stem: p for p in build_all(fmu_folder(ROOT / "build", 3), fmi=3)}

@@ -13,6 +13,7 @@ Layout (https://github.com/modelica/fmi-cross-check, FMI-CROSS-CHECK-RULES.md, s
     <folder>/fmus/<case>/crosscheck.json        the same, machine-readable (start values, signals)
     <folder>/systems/<system>/<system>_ref.csv  the closed loop of an SSP system (no _in.csv)
     <folder>/systems/<system>/...               _ref.opt, ReadMe.md, crosscheck.json as above
+    <folder>/3.0/cs/linux64/fmus/<case>/...     the FMI 3.0 FMUs alone, files as above (``--fmi 3``)
 
 ``<Model>`` is the FMU's model identifier (a folder per case, so one FMU can have several cases).
 CSV as the rules' appendix B: a quoted header, time first, unquoted numbers, Booleans as 0/1. Every
@@ -55,8 +56,8 @@ from .compare import common_rows, first_beyond, signal_differences
 from .crosscheck_cases import CONTROLLER_INPUTS, STEP, Case, CrossCheckError, cases
 from .crosscheck_files import _case_json, _index, _readme, _versions, read_csv, read_opt, write_opt
 
-__all__ = ["Case", "CaseReport", "CrossCheckError", "SignalReport", "STEP", "cases", "check", "check_case",
-           "compare", "format_report", "main", "produce", "read_csv", "run_fmu", "run_system", "write"]
+__all__ = ["Case", "CaseReport", "CrossCheckError", "FMI3_LAYOUT", "SignalReport", "STEP", "cases", "check", "check_case",
+           "compare", "fmi_cases", "format_report", "main", "produce", "read_csv", "run_fmu", "run_system", "write"]
 
 
 # -- running ----------------------------------------------------------------------------------------
@@ -146,17 +147,34 @@ def _models(case: Case, ssp_dir: Path | None) -> list[str]:
     return list(_scenario.components(registry.SYSTEMS[case.model][0]).values())
 
 
+#: Where the FMI 3.0 references go inside a reference folder (the fmi-cross-check repository's
+#: <FMI version>/<type>/<platform> levels); FMI 2.0 keeps the folder's top level.
+FMI3_LAYOUT = Path("3.0") / "cs" / "linux64"
+
+
+def fmi_cases(fmi: int = 2) -> list[Case]:
+    """The cases of FMI version ``fmi``: every case for 2.0, the FMUs alone for 3.0 (the systems run on
+    FMI 3.0 FMUs are checked equal to the FMI 2.0 runs instead: tests/system/test_fmi3.py)."""
+    return cases() if fmi == 2 else [c for c in cases() if c.kind == "fmu"]
+
+
+def _root(folder: Path, fmi: int) -> Path:
+    return Path(folder) if fmi == 2 else Path(folder) / FMI3_LAYOUT
+
+
 def write(folder: Path, fmu_dir: Path = FMU_DIR, ssp_dir: Path | None = None,
-          progress: Callable[[str], None] | None = print) -> list[Path]:
-    """Simulate every case and write its reference files under ``folder`` (replacing what is there)."""
-    folder = Path(folder)
-    if folder.exists():
-        foreign = (sorted(p.name for p in folder.iterdir() if p.name not in ("README.md", "fmus", "systems"))
-                   if folder.is_dir() else [folder.name])
+          progress: Callable[[str], None] | None = print, fmi: int = 2) -> list[Path]:
+    """Simulate every case and write its reference files under ``folder`` (replacing what is there;
+    ``fmi`` 3: under ``folder/3.0/cs/linux64``, the FMI 2.0 files are left alone)."""
+    top = Path(folder)
+    if top.exists():
+        foreign = (sorted(p.name for p in top.iterdir() if p.name not in ("README.md", "fmus", "systems", "3.0"))
+                   if top.is_dir() else [top.name])
         if foreign:
-            raise CrossCheckError(f"{folder} is not a reference folder (it holds {', '.join(foreign)}): write "
+            raise CrossCheckError(f"{top} is not a reference folder (it holds {', '.join(foreign)}): write "
                                   f"replaces the whole folder, so give a new folder or the reference folder")
-    all_cases = cases()
+    folder = _root(top, fmi)
+    all_cases = fmi_cases(fmi)
     models = sorted({m for c in all_cases for m in _models(c, ssp_dir)})
     versions = _versions(fmu_dir, models)
     staging = folder.with_name(folder.name + ".partial")
@@ -187,8 +205,11 @@ def write(folder: Path, fmu_dir: Path = FMU_DIR, ssp_dir: Path | None = None,
         if progress:
             progress(f"wrote {folder / case.folder}: {len(data)} rows to t = {stop:g} s, {size / 1024:.0f} KiB")
     (staging / "README.md").write_text(_index(summary, versions))
+    if fmi == 2 and (folder / "3.0").exists():
+        (folder / "3.0").rename(staging / "3.0")       # the FMI 3.0 references stay
     if folder.exists():
         shutil.rmtree(folder)
+    staging.parent.mkdir(parents=True, exist_ok=True)
     staging.rename(folder)
     return [folder / c.folder for c in all_cases]
 
@@ -343,12 +364,12 @@ def check_case(case: Case, folder: Path, fmu_dir: Path = FMU_DIR, ssp_dir: Path 
 
 
 def check(folder: Path, fmu_dir: Path = FMU_DIR, ssp_dir: Path | None = None, names: Sequence[str] | None = None,
-          progress: Callable[[CaseReport], None] | None = None) -> list[CaseReport]:
-    """Check every case (or those named) against ``folder``."""
-    folder = Path(folder)
+          progress: Callable[[CaseReport], None] | None = None, fmi: int = 2) -> list[CaseReport]:
+    """Check every case of FMI version ``fmi`` (or those named) against ``folder``."""
+    folder = _root(Path(folder), fmi)
     if not folder.is_dir():
         raise CrossCheckError(f"reference folder {folder} not found")
-    selected = cases()
+    selected = fmi_cases(fmi)
     if names:
         unknown = sorted(set(names) - {c.name for c in selected})
         if unknown:
@@ -380,22 +401,28 @@ def main(argv: list[str] | None = None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("command", choices=("write", "check"))
     ap.add_argument("folder", help="reference folder, e.g. tests/data/crosscheck")
-    ap.add_argument("--fmus", default=str(FMU_DIR), help="folder of the built FMUs (default build/fmus)")
+    ap.add_argument("--fmi", type=int, choices=(2, 3), default=2,
+                    help="FMI version of the FMUs (default 2; 3: the references under FOLDER/3.0/cs/linux64)")
+    ap.add_argument("--fmus", default=None, help="folder of the built FMUs (default build/fmus, with --fmi 3 "
+                                                 "build/fmi3/fmus)")
     ap.add_argument("--ssp", default=None, help="read the systems from DIR/<name>.ssp (default: ssp/<name> of "
                                                   "the repository with the FMUs of --fmus)")
     ap.add_argument("--case", action="append", default=None, help="check only this case (repeatable)")
     args = ap.parse_args(argv)
-    fmu_dir, ssp_dir = Path(args.fmus), Path(args.ssp) if args.ssp else None
+    from ..build import fmu_folder
+    from ..paths import BUILD
+
+    fmu_dir, ssp_dir = Path(args.fmus or fmu_folder(BUILD, args.fmi)), Path(args.ssp) if args.ssp else None
     try:
         if not fmu_dir.is_dir():
             raise CrossCheckError(f"FMU folder {fmu_dir} not found: build the FMUs first (abs-cosim build)")
         if args.command == "write":
             if args.case:
                 raise CrossCheckError("write regenerates every case; --case is for check only")
-            write(Path(args.folder), fmu_dir, ssp_dir)
+            write(Path(args.folder), fmu_dir, ssp_dir, fmi=args.fmi)
             return 0
         reports = check(Path(args.folder), fmu_dir, ssp_dir, args.case,
-                        progress=lambda r: print(format_report(r), flush=True))
+                        progress=lambda r: print(format_report(r), flush=True), fmi=args.fmi)
     except CrossCheckError as error:
         print(f"crosscheck: error: {error}", file=sys.stderr)
         return 2

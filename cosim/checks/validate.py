@@ -29,7 +29,7 @@ def fmu_problems(path: Path) -> list[str]:
 
 
 #: The parameter a sampled component (the reference, the controllers) refuses every other
-#: communication step than (fmus/abs_cosim_fmi.py, ``SampledSlave.SAMPLE_TIME``).
+#: communication step than (fmus/abs_cosim_fmi.py, ``SampledModel.SAMPLE_TIME``).
 SAMPLE_TIME = "Ts"
 
 

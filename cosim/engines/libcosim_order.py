@@ -20,7 +20,7 @@ all eight systems run to standstill), so libcosim computes nothing else than our
    torque u_0, and the plant builds its t_0 outputs with that input, so its t_0 brake_torque_applied
    (= u_0) and normal_force differ from our master's, which leaves the input at its start value 0 (the
    convention of cosim.master and cosim.engines.core_loop: the t_0 outputs are those of TB = 0). Only those two
-   t_0 cells; the state is the same. Fixed in fmus/: ``RigSlave.make_core`` ignores the input (TB = 0 at t_0).
+   t_0 cells; the state is the same. Fixed in fmus/: ``RigModel.make_core`` ignores the input (TB = 0 at t_0).
 3. The clock. libcosim counts integer nanoseconds and gives each FMU t_k = k h_ns / 1e9 and the step
    t_(k+1) - t_k, computed in doubles, which differs from h = 1e-3 in the last bits. The plant integrates
    with that step; the loop amplifies the 1e-16 relative difference to at most 4.6e-9 (GPID), 1.7e-9

@@ -1,8 +1,9 @@
 /*
- * fmu_host: a minimal FMI 2.0 co-simulation host in C for the abs-cosim FMUs (no Python in it).
+ * fmu_host: a minimal FMI 2.0 and 3.0 co-simulation host in C for the abs-cosim FMUs (no Python in it).
  *
  * Loads the shared library of an unzipped FMU with dlopen, instantiates it, sets parameters,
- * initializes it and steps it at a fixed communication step, in one of two modes:
+ * initializes it and steps it at a fixed communication step, in one of two modes (the FMI version is
+ * the model description's fmiVersion; the calls of each version: fmi2_backend.c, fmi3_backend.c):
  *
  *  - profile (the default; the AbsRig plant): a brake-torque step profile (torque_before until
  *    t_switch, then torque_after), until the FMU's Boolean output "stopped" is true or the stop time
@@ -22,9 +23,11 @@
  *                               [--resource-uri URI] [--probe-after-fatal]
  *
  * Defaults: step 1e-3 s, stop 3 s, switch 0.1 s, torque 0 then 5 N.m, instance "plant" (profile) or
- * "fmu" (inputs), resource URI file://<dir>/resources. --probe-after-fatal: when a call returns
- * fmi2Fatal, call fmi2GetReal, fmi2DoStep and fmi2FreeInstance once more and print their statuses on
- * stderr (what an FMU must survive from a careless host).
+ * "fmu" (inputs), resource location file://<dir>/resources (FMI 3.0: the path <dir>/resources/).
+ * --probe-after-fatal: when a call returns Fatal, call GetReal (FMI 3.0: GetFloat64), DoStep and
+ * FreeInstance once more and print their statuses on stderr (what an FMU must survive from a careless
+ * host). FMI 3.0: a step that leaves eventHandlingNeeded, terminateSimulation or earlyReturn true
+ * fails (they start true, so an FMU that does not write them is caught).
  * Parameters may be Real, Integer, Boolean (true/false/1/0) or String: the type is read from the
  * FMU's modelDescription.xml (a deliberately small attribute scanner, enough for pythonfmu's files).
  *
@@ -45,43 +48,39 @@
 #include <string.h>
 #include <unistd.h>
 
-#include "fmi2FunctionTypes.h"
+#include "backend.h"
 
 #define MAX_PARAMS 64
 #define MAX_IO 64
 
-static const char *STATUS_NAMES[] = {"fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error", "fmi2Fatal",
-                                     "fmi2Pending"};
+const char *status_name(const Backend *backend, int status) {
+    static const char *names[] = {"OK", "Warning", "Discard", "Error", "Fatal", "Pending"};
+    static char text[32];
+    if (status < 0 || status > 5) return "unknown status";
+    snprintf(text, sizeof text, "%s%s", backend->prefix, names[status]);
+    return text;
+}
 
-static const char *status_name(fmi2Status s) {
-    return (s >= 0 && s <= fmi2Pending) ? STATUS_NAMES[s] : "unknown status";
+int worst_logged = 0;
+
+void note_logged(int status) {
+    if (status > worst_logged && status <= 5) worst_logged = status;
+}
+
+/* The name of a call in the FMU's version: GetReal -> fmi2GetReal or fmi3GetFloat64. */
+static const char *call_name(const Backend *backend, const char *call) {
+    static const char *renamed[][2] = {{"GetReal", "GetFloat64"}, {"GetInteger", "GetInt32"},
+                                       {"SetReal", "SetFloat64"}, {"SetInteger", "SetInt32"},
+                                       {"Instantiate", "InstantiateCoSimulation"}};
+    static char text[64];
+    const char *name = call;
+    for (size_t i = 0; backend->prefix[3] == '3' && i < sizeof renamed / sizeof *renamed; i++)
+        if (strcmp(call, renamed[i][0]) == 0) name = renamed[i][1];
+    snprintf(text, sizeof text, "%s%s", backend->prefix, name);
+    return text;
 }
 
 /* ---- the FMU's functions ---------------------------------------------------------------------- */
-typedef struct {
-    void *lib;
-    fmi2InstantiateTYPE *Instantiate;
-    fmi2FreeInstanceTYPE *FreeInstance;
-    fmi2SetupExperimentTYPE *SetupExperiment;
-    fmi2EnterInitializationModeTYPE *EnterInitializationMode;
-    fmi2ExitInitializationModeTYPE *ExitInitializationMode;
-    fmi2TerminateTYPE *Terminate;
-    fmi2GetRealTYPE *GetReal;
-    fmi2GetIntegerTYPE *GetInteger;
-    fmi2GetBooleanTYPE *GetBoolean;
-    fmi2SetRealTYPE *SetReal;
-    fmi2SetIntegerTYPE *SetInteger;
-    fmi2SetBooleanTYPE *SetBoolean;
-    fmi2SetStringTYPE *SetString;
-    fmi2DoStepTYPE *DoStep;
-} Fmu;
-
-static void *symbol(void *lib, const char *name) {
-    void *p = dlsym(lib, name);
-    if (!p) fprintf(stderr, "fmu_host: %s not found in the FMU's library: %s\n", name, dlerror());
-    return p;
-}
-
 /* ---- modelDescription.xml: a small attribute scanner ----------------------------------------- */
 static char *read_file(const char *path) {
     FILE *f = fopen(path, "rb");
@@ -113,60 +112,54 @@ static int tag_attr(const char *tag, const char *attr, char *out, size_t size) {
 
 typedef struct {
     char name[128];
-    fmi2ValueReference vr;
-    char type[16];   /* Real, Integer, Boolean, String, Enumeration */
+    ValueReference vr;
+    char type[16];   /* FMI 2.0 names: Real, Integer, Boolean, String, Enumeration */
 } Variable;
 
-/* Find the ScalarVariable `name`: its value reference and type element. */
+/* The FMI 2.0 type name of the element at elem ("<Real", "<Float64", ...), or NULL. */
+static const char *type_of(const char *elem) {
+    static const char *types[][2] = {{"Real", "Real"}, {"Integer", "Integer"}, {"Boolean", "Boolean"},
+                                     {"String", "String"}, {"Enumeration", "Enumeration"}, {"Float64", "Real"},
+                                     {"Int32", "Integer"}};
+    for (size_t i = 0; i < sizeof types / sizeof *types; i++) {
+        size_t n = strlen(types[i][0]);
+        if (strncmp(elem + 1, types[i][0], n) == 0 && strchr(" />", elem[1 + n])) return types[i][1];
+    }
+    return NULL;
+}
+
+/* Find the variable `name`: its value reference and type (FMI 2.0: a ScalarVariable with a type
+ * element inside; FMI 3.0: an element named by its type). */
 static int find_variable(const char *xml, const char *name, Variable *v) {
-    const char *p = xml;
-    char buf[256], vr[32];
-    while ((p = strstr(p, "<ScalarVariable")) != NULL) {
-        if (tag_attr(p, "name", buf, sizeof buf) && strcmp(buf, name) == 0) {
-            if (!tag_attr(p, "valueReference", vr, sizeof vr)) return 0;
-            const char *body = strchr(p, '>');
-            if (!body) return 0;
-            const char *types[] = {"Real", "Integer", "Boolean", "String", "Enumeration"};
-            const char *elem = strchr(body, '<');
-            if (!elem) return 0;
-            for (size_t i = 0; i < sizeof types / sizeof *types; i++) {
-                size_t n = strlen(types[i]);
-                if (strncmp(elem + 1, types[i], n) == 0 && strchr(" />", elem[1 + n])) {
-                    snprintf(v->name, sizeof v->name, "%s", name);
-                    v->vr = (fmi2ValueReference)strtoul(vr, NULL, 10);
-                    snprintf(v->type, sizeof v->type, "%s", types[i]);
-                    return 1;
-                }
-            }
-            return 0;
+    char buf[256], vr[32], key[160];
+    snprintf(key, sizeof key, " name=\"%s\"", name);
+    for (const char *p = strstr(xml, key); p; p = strstr(p + 1, key)) {
+        const char *tag = p;
+        while (tag > xml && *tag != '<') tag--;
+        if (!tag_attr(tag, "name", buf, sizeof buf) || strcmp(buf, name) != 0) continue;
+        if (!tag_attr(tag, "valueReference", vr, sizeof vr)) return 0;
+        const char *type = NULL;
+        if (strncmp(tag, "<ScalarVariable", 15) == 0) {
+            const char *body = strchr(tag, '>'), *elem = body ? strchr(body, '<') : NULL;
+            type = elem ? type_of(elem) : NULL;
+        } else {
+            type = type_of(tag);
         }
-        p += 1;
+        if (!type) return 0;
+        snprintf(v->name, sizeof v->name, "%s", name);
+        v->vr = (ValueReference)strtoul(vr, NULL, 10);
+        snprintf(v->type, sizeof v->type, "%s", type);
+        return 1;
     }
     return 0;
 }
 
-/* ---- callbacks ------------------------------------------------------------------------------- */
-static fmi2Status worst_logged = fmi2OK;
-
-static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status,
-                   fmi2String category, fmi2String message, ...) {
-    (void)env;
-    if (status > worst_logged && status <= fmi2Pending) worst_logged = status;
-    fprintf(stderr, "[%s] [%s] [%s] ", instance ? instance : "?", status_name(status),
-            category ? category : "");
-    va_list args;
-    va_start(args, message);
-    vfprintf(stderr, message ? message : "", args);
-    va_end(args);
-    fputc('\n', stderr);
-}
-
 /* ---- status checks ----------------------------------------------------------------------------- */
-static Fmu fmu;
-static fmi2Component instance = NULL;
+static const Backend *fmu = NULL;
+static int alive = 0;   /* instantiated and not freed */
 
-/* After fmi2Error the instance may only be freed (or reset); after fmi2Fatal no FMI function may be
- * called at all (FMI 2.0, 2.1.3; docs/PYTHONFMU.md#fatal). */
+/* After Error the instance may only be freed (or reset); after Fatal no FMI function may be called
+ * at all (FMI 2.0, 2.1.3; FMI 3.0, 2.3.3; docs/PYTHONFMU.md#fatal). */
 static void leave(int code) {
     fflush(stdout);
     fflush(stderr);
@@ -175,28 +168,30 @@ static void leave(int code) {
 
 static int probe_after_fatal = 0;
 
-static void fail(const char *call, fmi2Status status, double time) {
-    fprintf(stderr, "fmu_host: %s returned %s at t = %.9g s\n", call, status_name(status), time);
-    if (instance && status == fmi2Fatal && probe_after_fatal) {
-        fmi2ValueReference vr = 0;
-        fmi2Real x = 0;
-        fprintf(stderr, "fmu_host: after fmi2Fatal: fmi2GetReal -> %s\n", status_name(fmu.GetReal(instance, &vr, 1, &x)));
-        fprintf(stderr, "fmu_host: after fmi2Fatal: fmi2DoStep -> %s\n",
-                status_name(fmu.DoStep(instance, time, 1e-3, fmi2True)));
-        fmu.FreeInstance(instance);
-        fprintf(stderr, "fmu_host: after fmi2Fatal: fmi2FreeInstance returned\n");
-    } else if (instance && status != fmi2Fatal) {
-        fmu.FreeInstance(instance);
+static void fail(const char *call, int status, double time) {
+    fprintf(stderr, "fmu_host: %s returned %s at t = %.9g s\n", call_name(fmu, call), status_name(fmu, status), time);
+    if (alive && status == 4 && probe_after_fatal) {
+        ValueReference vr = 0;
+        double x = 0;
+        const char *fatal = status_name(fmu, 4);
+        fprintf(stderr, "fmu_host: after %s: %s -> ", fatal, call_name(fmu, "GetReal"));
+        fprintf(stderr, "%s\n", status_name(fmu, fmu->get_real(&vr, 1, &x)));
+        fprintf(stderr, "fmu_host: after %s: %s -> ", fatal, call_name(fmu, "DoStep"));
+        fprintf(stderr, "%s\n", status_name(fmu, fmu->do_step(time, 1e-3)));
+        fmu->free_instance();
+        fprintf(stderr, "fmu_host: after %s: %s returned\n", fatal, call_name(fmu, "FreeInstance"));
+    } else if (alive && status != 4) {
+        fmu->free_instance();
     }
     leave(3);
 }
 
-/* CHECK(SetupExperiment, (instance, ...), t): call fmu.SetupExperiment and stop on a status above
- * fmi2Warning, naming the FMI function (fmi2SetupExperiment) in the message */
-#define CHECK(function, args, time)                                        \
-    do {                                                                   \
-        fmi2Status status_ = fmu.function args;                            \
-        if (status_ > fmi2Warning) fail("fmi2" #function, status_, (time)); \
+/* CHECK(SetupExperiment, setup, (stop), t): call fmu->setup and stop on a status above Warning,
+ * naming the FMI function (fmi2SetupExperiment) in the message */
+#define CHECK(call, function, args, time)                  \
+    do {                                                   \
+        int status_ = fmu->function args;                  \
+        if (status_ > 1) fail(#call, status_, (time));     \
     } while (0)
 
 static void usage(void) {
@@ -319,10 +314,15 @@ int main(int argc, char **argv) {
         fprintf(stderr, "fmu_host: cannot read %s\n", path);
         return 2;
     }
-    char guid[128], model[128];
+    char guid[128], model[128], version[16];
     const char *md = strstr(xml, "<fmiModelDescription");
     const char *cs = strstr(xml, "<CoSimulation");
-    if (!md || !tag_attr(md, "guid", guid, sizeof guid) || !cs ||
+    if (!md || !tag_attr(md, "fmiVersion", version, sizeof version) || (version[0] != '2' && version[0] != '3')) {
+        fprintf(stderr, "fmu_host: %s: not an FMI 2.0 or 3.0 model description\n", path);
+        return 2;
+    }
+    fmu = version[0] == '3' ? &FMI3_BACKEND : &FMI2_BACKEND;
+    if (!tag_attr(md, version[0] == '3' ? "instantiationToken" : "guid", guid, sizeof guid) || !cs ||
         !tag_attr(cs, "modelIdentifier", model, sizeof model)) {
         fprintf(stderr, "fmu_host: %s: no guid or no CoSimulation modelIdentifier\n", path);
         return 2;
@@ -347,7 +347,7 @@ int main(int argc, char **argv) {
         snprintf(in_names[n_in++], 128, "%s", "brake_torque");
     }
     Variable out_vars[MAX_IO], in_vars[MAX_IO], v;
-    fmi2ValueReference in_vr[MAX_IO], out_real_vr[MAX_IO], out_int_vr[MAX_IO], out_bool_vr[MAX_IO], stopped_vr = 0;
+    ValueReference in_vr[MAX_IO], out_real_vr[MAX_IO], out_int_vr[MAX_IO], out_bool_vr[MAX_IO], stopped_vr = 0;
     int n_real = 0, n_int = 0, n_bool = 0;
     for (int i = 0; i < n_out; i++) {
         if (!find_variable(xml, out_names[i], &out_vars[i]) || strcmp(out_vars[i].type, "String") == 0 ||
@@ -387,58 +387,38 @@ int main(int argc, char **argv) {
     }
 
     /* load the library */
-    snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", root, model);
-    fmu.lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
-    if (!fmu.lib) {
+    snprintf(path, sizeof path, "%s/binaries/%s/%s.so", root, fmu->platform, model);
+    void *lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    if (!lib) {
         fprintf(stderr, "fmu_host: dlopen(%s) failed: %s\n", path, dlerror());
         return 2;
     }
-    if (!(fmu.Instantiate = symbol(fmu.lib, "fmi2Instantiate")) ||
-        !(fmu.FreeInstance = symbol(fmu.lib, "fmi2FreeInstance")) ||
-        !(fmu.SetupExperiment = symbol(fmu.lib, "fmi2SetupExperiment")) ||
-        !(fmu.EnterInitializationMode = symbol(fmu.lib, "fmi2EnterInitializationMode")) ||
-        !(fmu.ExitInitializationMode = symbol(fmu.lib, "fmi2ExitInitializationMode")) ||
-        !(fmu.Terminate = symbol(fmu.lib, "fmi2Terminate")) ||
-        !(fmu.GetReal = symbol(fmu.lib, "fmi2GetReal")) ||
-        !(fmu.GetInteger = symbol(fmu.lib, "fmi2GetInteger")) ||
-        !(fmu.GetBoolean = symbol(fmu.lib, "fmi2GetBoolean")) ||
-        !(fmu.SetReal = symbol(fmu.lib, "fmi2SetReal")) ||
-        !(fmu.SetInteger = symbol(fmu.lib, "fmi2SetInteger")) ||
-        !(fmu.SetBoolean = symbol(fmu.lib, "fmi2SetBoolean")) ||
-        !(fmu.SetString = symbol(fmu.lib, "fmi2SetString")) ||
-        !(fmu.DoStep = symbol(fmu.lib, "fmi2DoStep")))
-        return 2;
-
-    /* instantiate: the resource location is a file URI of <dir>/resources */
-    char resources[PATH_MAX + 32];
-    snprintf(resources, sizeof resources, "file://%s/resources", root);
-    fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
-    instance = fmu.Instantiate(instance_name, fmi2CoSimulation, guid, resource_uri ? resource_uri : resources,
-                               &callbacks, fmi2False, fmi2True);
-    if (!instance) {
-        fprintf(stderr, "fmu_host: fmi2Instantiate returned NULL\n");
+    if (!fmu->bind(lib)) return 2;
+    if (!fmu->instantiate(instance_name, guid, root, resource_uri)) {
+        fprintf(stderr, "fmu_host: %s returned NULL\n", call_name(fmu, "Instantiate"));
         leave(3);
     }
-    CHECK(SetupExperiment, (instance, fmi2False, 0.0, 0.0, fmi2True, stop), 0.0);
+    alive = 1;
+    CHECK(SetupExperiment, setup, (stop), 0.0);
     for (int i = 0; i < n_params; i++) {
         const char *value = strchr(params[i], '=') + 1;
         Variable *p = &pvars[i];
         if (strcmp(p->type, "Real") == 0) {
-            fmi2Real x = number(value, p->name);
-            CHECK(SetReal, (instance, &p->vr, 1, &x), 0.0);
+            double x = number(value, p->name);
+            CHECK(SetReal, set_real, (&p->vr, 1, &x), 0.0);
         } else if (strcmp(p->type, "Integer") == 0 || strcmp(p->type, "Enumeration") == 0) {
-            fmi2Integer x = (fmi2Integer)number(value, p->name);
-            CHECK(SetInteger, (instance, &p->vr, 1, &x), 0.0);
+            int x = (int)number(value, p->name);
+            CHECK(SetInteger, set_integer, (&p->vr, 1, &x), 0.0);
         } else if (strcmp(p->type, "Boolean") == 0) {
-            fmi2Boolean x = (strcmp(value, "true") == 0 || strcmp(value, "1") == 0) ? fmi2True : fmi2False;
-            CHECK(SetBoolean, (instance, &p->vr, 1, &x), 0.0);
+            int x = strcmp(value, "true") == 0 || strcmp(value, "1") == 0;
+            CHECK(SetBoolean, set_boolean, (&p->vr, 1, &x), 0.0);
         } else {
-            fmi2String x = value;
-            CHECK(SetString, (instance, &p->vr, 1, &x), 0.0);
+            const char *x = value;
+            CHECK(SetString, set_string, (&p->vr, 1, &x), 0.0);
         }
     }
-    CHECK(EnterInitializationMode, (instance), 0.0);
-    CHECK(ExitInitializationMode, (instance), 0.0);
+    CHECK(EnterInitializationMode, enter_initialization, (), 0.0);
+    CHECK(ExitInitializationMode, exit_initialization, (), 0.0);
 
     /* the loop: outputs at t_k, inputs of t_k held over [t_k, t_k + h) */
     printf("time");
@@ -446,16 +426,15 @@ int main(int argc, char **argv) {
     printf("\n");
     long n_steps = lround(stop / step);
     if (table_mode && n_steps > rows - 1) n_steps = rows - 1;
-    fmi2Real y[MAX_IO], u[MAX_IO];
-    fmi2Integer yi[MAX_IO];
-    fmi2Boolean yb[MAX_IO], stopped = fmi2False;
+    double y[MAX_IO], u[MAX_IO];
+    int yi[MAX_IO], yb[MAX_IO], stopped = 0;
     long k = 0;
     for (;; k++) {
         double t = k * step;
-        if (n_real) CHECK(GetReal, (instance, out_real_vr, (size_t)n_real, y), t);
-        if (n_int) CHECK(GetInteger, (instance, out_int_vr, (size_t)n_int, yi), t);
-        if (n_bool) CHECK(GetBoolean, (instance, out_bool_vr, (size_t)n_bool, yb), t);
-        if (!table_mode) CHECK(GetBoolean, (instance, &stopped_vr, 1, &stopped), t);
+        if (n_real) CHECK(GetReal, get_real, (out_real_vr, (size_t)n_real, y), t);
+        if (n_int) CHECK(GetInteger, get_integer, (out_int_vr, (size_t)n_int, yi), t);
+        if (n_bool) CHECK(GetBoolean, get_boolean, (out_bool_vr, (size_t)n_bool, yb), t);
+        if (!table_mode) CHECK(GetBoolean, get_boolean, (&stopped_vr, 1, &stopped), t);
         printf("%.17g", t);
         for (int i = 0, r = 0, n = 0, b = 0; i < n_out; i++) {
             const char *type = out_vars[i].type;
@@ -469,16 +448,16 @@ int main(int argc, char **argv) {
             for (int i = 0; i < n_in; i++) u[i] = table[k * (n_in + 1) + 1 + i];
         else
             u[0] = t < t_switch ? tb0 : tb1;
-        CHECK(SetReal, (instance, in_vr, (size_t)n_in, u), t);
-        CHECK(DoStep, (instance, t, step, fmi2True), t);
+        CHECK(SetReal, set_real, (in_vr, (size_t)n_in, u), t);
+        CHECK(DoStep, do_step, (t, step), t);
     }
     fflush(stdout);
     fprintf(stderr, "fmu_host: %ld steps, %s at t = %.9g s; worst status logged: %s\n", k,
             stopped ? "car at rest" : (table_mode ? "end of the inputs or stop time" : "stop time"), k * step,
-            status_name(worst_logged));
-    CHECK(Terminate, (instance), k * step);
-    fmu.FreeInstance(instance);
-    instance = NULL;
+            status_name(fmu, worst_logged));
+    CHECK(Terminate, terminate, (), k * step);
+    fmu->free_instance();
+    alive = 0;
     free(xml);
     free(table);
     leave(0);

@@ -1,4 +1,4 @@
-"""The six FMUs outside Python: hosts/c/fmu_host.c, a C host on the FMI 2.0 headers, built with gcc
+"""The six FMUs outside Python: hosts/c/fmu_host.c, a C host on the FMI 2.0 and 3.0 headers, built with gcc
 WITHOUT libpython and run with a clean environment (PATH=/usr/bin:/bin and nothing else, as
 `env -i PATH=/usr/bin:/bin` does). The FMUs' loader (fmus/loader/) finds the Python
 that built them (recorded in the FMU) and starts it.
@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-SOURCE = ROOT / "hosts" / "c" / "fmu_host.c"
+SOURCES = [ROOT / "hosts" / "c" / name for name in ("fmu_host.c", "fmi2_backend.c", "fmi3_backend.c")]
 STEP, STOP, SWITCH, TB0, TB1 = 1e-3, 3.0, 0.1, 0.0, 5.0
 PARAMETERS = {"v0": 15.0, "friction_model": "lugre", "road": "wet", "noise_power": 1e-8, "seed": 7}
 COLUMNS = ["omega1", "omega2", "vehicle_speed", "slip", "distance"]
@@ -41,7 +41,7 @@ def host(tmp_path_factory):
     assert (headers / "fmi2FunctionTypes.h").is_file(), f"fmpy ships no FMI 2.0 headers in {headers}"
     out = tmp_path_factory.mktemp("c-host") / "fmu_host"
     cmd = ["gcc", "-O2", "-std=c11", "-D_DEFAULT_SOURCE", "-Wall", "-Wextra", "-Werror", f"-I{headers}",
-           "-o", str(out), str(SOURCE), "-ldl", "-lm"]
+           "-o", str(out), *map(str, SOURCES), "-ldl", "-lm"]
     build = subprocess.run(cmd, capture_output=True, text=True)
     assert build.returncode == 0, build.stderr
     needed = subprocess.run(["ldd", str(out)], capture_output=True, text=True).stdout
@@ -49,9 +49,7 @@ def host(tmp_path_factory):
     return out
 
 
-@pytest.fixture(scope="module")
-def unzipped(fmus, tmp_path_factory):
-    """Name -> folder of each FMU, unzipped."""
+def _unzip(fmus, tmp_path_factory) -> dict:
     from fmpy import extract
 
     folders = {}
@@ -59,6 +57,24 @@ def unzipped(fmus, tmp_path_factory):
         folders[name] = tmp_path_factory.mktemp(name)
         extract(str(path), str(folders[name]))
     return folders
+
+
+@pytest.fixture(scope="module")
+def unzipped(fmus, tmp_path_factory):
+    """Name -> folder of each FMU, unzipped."""
+    return _unzip(fmus, tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def unzipped3(fmus3, tmp_path_factory):
+    """Name -> folder of each FMI 3.0 FMU, unzipped."""
+    return _unzip(fmus3, tmp_path_factory)
+
+
+@pytest.fixture(params=[2, 3], ids=["fmi2", "fmi3"])
+def variant(request, fmus, unzipped, fmus3, unzipped3):
+    """(built FMUs, unzipped FMUs) of one FMI version: the host runs both."""
+    return (fmus, unzipped) if request.param == 2 else (fmus3, unzipped3)
 
 
 def run_host(host, folder, parameters=None, *extra, env=None) -> subprocess.CompletedProcess:
@@ -100,7 +116,8 @@ def run_python_plant(path, parameters) -> np.ndarray:
     return np.array(rows)
 
 
-def test_c_host_runs_the_plant_without_python_and_reproduces_the_python_host(host, unzipped, fmus):
+def test_c_host_runs_the_plant_without_python_and_reproduces_the_python_host(host, variant):
+    fmus, unzipped = variant
     result = run_host(host, unzipped["AbsRig"], PARAMETERS, *profile_args())
     header, got = table(result)
     assert header == ["time", *COLUMNS]
@@ -149,9 +166,10 @@ def run_python_table(path, inputs, outputs, rows, parameters) -> np.ndarray:
 
 @pytest.mark.parametrize("name", ["SlipReference", "PidController", "GrayPidController", "SmcController",
                                   "GraySmcController"])
-def test_c_host_drives_each_controller_fmu_from_a_csv_like_the_python_host(host, unzipped, fmus, name, tmp_path):
+def test_c_host_drives_each_controller_fmu_from_a_csv_like_the_python_host(host, variant, name, tmp_path):
     from cosim.slave import FmuSlave
 
+    fmus, unzipped = variant
     with FmuSlave(fmus[name], "probe") as probe:
         inputs = probe.names("input")
         outputs = [n for n in probe.names("output") if probe.variable(n).type in ("Real", "Boolean")]
@@ -190,6 +208,27 @@ def test_after_fmi2fatal_no_call_reaches_pythonfmu(host, unzipped):
     assert "after fmi2Fatal: fmi2DoStep -> fmi2Error" in result.stderr
     assert "after fmi2Fatal: fmi2FreeInstance returned" in result.stderr
     assert "fmi2GetReal refused: an earlier call of this instance returned fmi2Fatal" in result.stderr
+
+
+def test_after_fmi3fatal_no_call_reaches_pythonfmu3(host, unzipped3):
+    """The same for FMI 3.0: pythonfmu3 also releases its Python objects when it reports fmi3Fatal."""
+    result = run_host(host, unzipped3["AbsRig"], {"v0": -1.0}, "--probe-after-fatal", *profile_args())
+    assert result.returncode == 3, result.stderr
+    assert "fmi3ExitInitializationMode returned fmi3Fatal" in result.stderr
+    assert "v0 = -1.0 is out of range" in result.stderr
+    assert "after fmi3Fatal: fmi3GetFloat64 -> fmi3Error" in result.stderr
+    assert "after fmi3Fatal: fmi3DoStep -> fmi3Error" in result.stderr
+    assert "after fmi3Fatal: fmi3FreeInstance returned" in result.stderr
+    assert "fmi3GetFloat64 refused (plant): an earlier call of this instance returned fmi3Fatal" in result.stderr
+
+
+def test_fmi3_no_python_found_lists_what_was_tried(host, unzipped3, tmp_path):
+    missing = tmp_path / "no" / "python3"
+    result = run_host(host, unzipped3["AbsRig"], None, "--stop", "0.01",
+                      env=dict(CLEAN, ABS_COSIM_PYTHON=str(missing)))
+    assert result.returncode == 3, result.stderr
+    assert "fmi3InstantiateCoSimulation failed (plant): no Python found" in result.stderr
+    assert f"ABS_COSIM_PYTHON {missing}: No such file or directory" in result.stderr
 
 
 @pytest.mark.skipif(not DEBIAN_PYTHON.exists(), reason="no /usr/bin/python3")

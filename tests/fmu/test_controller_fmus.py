@@ -1,5 +1,5 @@
 """The controller and reference FMUs driven alone through fmpy: validation, agreement with their
-cores, the feedthrough semantics of fmus/abs_cosim_fmi.py (SampledSlave) and bad input.
+cores, the feedthrough semantics of fmus/abs_cosim_fmi.py (SampledModel) and bad input.
 
 Where the expected numbers come from:
 
@@ -244,7 +244,7 @@ def test_outputs_follow_the_inputs_set_last_without_changing_the_state(fmus, con
 @pytest.mark.parametrize("name", ["slip", "vehicle_speed"])
 @pytest.mark.parametrize("controller", list(CONTROLLER_FMUS))
 def test_nan_input_keeps_the_outputs_and_refuses_the_step(fmus, controller, name):
-    """SampledSlave: a NaN found on read is logged, the outputs keep their last values (never NaN),
+    """SampledModel: a NaN found on read is logged, the outputs keep their last values (never NaN),
     the next fmi2DoStep returns fmi2Discard, and the state is as before (a retry with good inputs
     continues exactly like the core that never saw the NaN)."""
     rows = recorded_inputs(controller)

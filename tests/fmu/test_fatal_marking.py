@@ -5,7 +5,7 @@ crashes the process later when such an instance is freed. The fast paths of cosi
 (``getter``/``setter``/``stepper``, what the master uses) call the FMU's C functions directly, so
 they must record the fatal status themselves, as the fmpy path (``_call``) does. How fmi2Fatal is
 provoked: the FMUs run in this interpreter, so the child replaces a method of the FMUs' shared
-adapter class (``abs_cosim_fmi.CoreSlave``) by one raising KeyboardInterrupt - what a Ctrl-C inside
+FMI 2.0 face (``abs_cosim_fmi2.Face``) by one raising KeyboardInterrupt - what a Ctrl-C inside
 the model's Python does - and pythonfmu answers fmi2Fatal. Each check runs in its own interpreter
 (a crash shows as a negative return code); the child prints one JSON line.
 """
@@ -27,7 +27,7 @@ fmus, path = sys.argv[1], sys.argv[2]
 slaves = [FmuSlave(f"{fmus}/{n}.fmu", n) for n in ("AbsRig", "SlipReference", "GraySmcController")]
 for s in slaves:
     s.initialize()
-core = sys.modules["abs_cosim_fmi"].CoreSlave
+core = sys.modules["abs_cosim_fmi2"].Face
 
 def interrupted(self, *args):
     raise KeyboardInterrupt

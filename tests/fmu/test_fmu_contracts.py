@@ -1,4 +1,4 @@
-"""FMI contracts of the FMUs, through fmpy on the built FMUs (fmus/abs_cosim_fmi.py, ``CoreSlave``).
+"""FMI contracts of the FMUs, through fmpy on the built FMUs (fmus/abs_cosim_fmi.py, ``CoreModel``).
 
 * fmi2GetFMUstate / fmi2SetFMUstate restore everything: stepping on from a restored state reproduces
   the run bit for bit (noise on, so the random generator is part of the state), and one state can be
@@ -9,7 +9,10 @@
 * Controller inputs beyond the physical range (>= 1e308 gave sliding_variable = inf with fmi2OK)
   are refused like NaN: the read keeps the last outputs, which stay finite, and the step is refused.
 * The declared capabilities (``capabilities()``): state yes, serialisation no, a variable step only
-  for the FMUs without a sample time.
+  for the FMUs without a sample time (FMI 3.0: and the sample time as the fixed internal step).
+
+The behaviour is checked on the FMI 2.0 and the FMI 3.0 FMUs alike (the ``built`` fixture): one
+adapter, two faces.
 """
 import math
 import sys
@@ -25,6 +28,12 @@ FMUS = ["AbsRig", "SlipReference", "PidController", "GrayPidController", "SmcCon
 INPUTS = {"brake_torque": 5.0, "vehicle_speed": 19.4, "slip": 0.1, "slip_ref": 0.2, "omega1": 170.0,
           "omega2": 196.0}
 H = 1e-3
+
+
+@pytest.fixture(params=[2, 3], ids=["fmi2", "fmi3"])
+def built(request, fmus, fmus3):
+    """The FMUs of one FMI version."""
+    return fmus if request.param == 2 else fmus3
 
 
 def start(fmus, name, parameters=None):
@@ -46,9 +55,9 @@ def drive(slave, k0, k1):
 
 
 @pytest.mark.parametrize("name", FMUS)
-def test_a_restored_state_reproduces_the_run_bit_for_bit(fmus, name):
+def test_a_restored_state_reproduces_the_run_bit_for_bit(built, name):
     params = {"AbsRig": {"noise_power": 1e-5}, "SlipReference": {"mode": "velocity"}}.get(name, {})
-    slave = start(fmus, name, params)
+    slave = start(built, name, params)
     try:
         drive(slave, 0, 50)
         state = slave.fmu.getFMUState()
@@ -72,8 +81,8 @@ def test_a_restored_state_reproduces_the_run_bit_for_bit(fmus, name):
     (0.0, H, "not the end of the previous step"),          # back to the previous point
     (5 * H, H, "not the end of the previous step"),        # jumping ahead
 ])
-def test_a_bad_step_or_communication_point_is_refused(fmus, name, time, step, words):
-    slave = start(fmus, name)
+def test_a_bad_step_or_communication_point_is_refused(built, name, time, step, words):
+    slave = start(built, name)
     try:
         drive(slave, 0, 1)
         with pytest.raises(FmuError) as info:
@@ -86,8 +95,8 @@ def test_a_bad_step_or_communication_point_is_refused(fmus, name, time, step, wo
 
 @pytest.mark.parametrize("name", ["SmcController", "GraySmcController", "PidController", "GrayPidController"])
 @pytest.mark.parametrize("value", [1e308, -1e308, 1e7])
-def test_a_controller_input_beyond_the_physical_range_is_refused(fmus, name, value):
-    slave = start(fmus, name)
+def test_a_controller_input_beyond_the_physical_range_is_refused(built, name, value):
+    slave = start(built, name)
     try:
         drive(slave, 0, 2)
         slave.set_values({n: (value if n == "slip" else v) for n, v in INPUTS.items() if n in slave.names("input")})
@@ -108,6 +117,9 @@ def test_declared_capabilities(name, variable_step):
     caps = getattr(module, name).capabilities()
     assert caps == {"canGetAndSetFMUstate": True, "canSerializeFMUstate": False,
                     "canHandleVariableCommunicationStepSize": variable_step}
+    fixed = {} if variable_step else {"fixedInternalStepSize": 1e-3}     # Ts, controllers/parameters.py
+    assert getattr(module, name).capabilities(3) == {"canGetAndSetFMUState": True, "canSerializeFMUState": False,
+                                                     "canHandleVariableCommunicationStepSize": variable_step, **fixed}
 
 
 @pytest.mark.parametrize("name", FMUS)
@@ -119,3 +131,23 @@ def test_model_description_declares_the_capabilities(fmus, name):
     cosim = read_model_description(str(fmus[name])).coSimulation
     caps = getattr(__import__(name), name).capabilities()
     assert {key: getattr(cosim, key) for key in caps} == caps
+
+
+@pytest.mark.parametrize("name", FMUS)
+def test_fmi3_model_description_declares_the_capabilities_and_nothing_more(fmus3, name):
+    """The FMI 3.0 FMU's CoSimulation element as written (pythonfmu3 alone writes one flag from a stale
+    loop variable and drops fixedInternalStepSize): the adapter's capabilities, no event mode, no
+    intermediate update, no early return, and no other interface (Model Exchange, Scheduled Execution)."""
+    import zipfile
+    from xml.etree import ElementTree as ET
+
+    with zipfile.ZipFile(fmus3[name]) as z:
+        root = ET.fromstring(z.read("modelDescription.xml"))
+    assert [e.tag for e in root if e.tag in ("CoSimulation", "ModelExchange", "ScheduledExecution")] == ["CoSimulation"]
+    cosim = root.find("CoSimulation").attrib
+    caps = getattr(__import__(name), name).capabilities(3)
+    assert {key: cosim.get(key) for key in caps} == {k: str(v).lower() if isinstance(v, bool) else repr(v)
+                                                      for k, v in caps.items()}
+    for flag in ("hasEventMode", "providesIntermediateUpdate", "mightReturnEarlyFromDoStep",
+                 "canReturnEarlyAfterIntermediateUpdate", "providesEvaluateDiscreteStates"):
+        assert cosim.get(flag, "false") == "false", flag

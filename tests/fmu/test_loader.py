@@ -32,9 +32,11 @@ def _child(code: str, *args, timeout=300) -> subprocess.CompletedProcess:
 
 
 def _pythonfmu_binary(kind: str) -> Path:
-    import pythonfmu
+    from importlib.metadata import distribution
 
-    folder = Path(pythonfmu.__file__).parent / "resources" / "binaries"
+    # the installed package's files (``import pythonfmu`` may give the copy an FMU loaded in this process
+    # bundles, which has no binaries)
+    folder = Path(distribution("pythonfmu").locate_file("pythonfmu/resources/binaries"))
     return next((folder / kind).glob("*.so" if kind == "linux64" else "*.dll"))
 
 
