@@ -27,8 +27,20 @@ def feedthrough(model_description) -> bool:
 
 
 def variables(model_description) -> dict[str, Any]:
-    """Name -> fmpy ``ModelVariable`` of a model description (what :func:`wiring_problems` reads)."""
-    return {v.name: v for v in model_description.modelVariables}
+    """Name -> fmpy ``ModelVariable`` of a model description (what :func:`wiring_problems` reads). An FMI
+    3.0 variable comes as a copy whose ``type`` is in FMI 2.0 words (Float64 -> Real, Int32 -> Integer:
+    :data:`cosim.fmi_api.TYPE_NAMES`), the vocabulary of cosim for both versions."""
+    if not str(model_description.fmiVersion).startswith("3"):
+        return {v.name: v for v in model_description.modelVariables}
+    import copy
+
+    from .fmi_api import TYPE_NAMES
+
+    out = {}
+    for v in model_description.modelVariables:
+        out[v.name] = copy.copy(v)
+        out[v.name].type = TYPE_NAMES.get(v.type, v.type)
+    return out
 
 
 def _lookup(components: Mapping[str, Mapping[str, Any]], component: str, name: str, wanted: str):

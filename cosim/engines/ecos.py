@@ -93,26 +93,31 @@ def available() -> str | None:
 
 def simulate(ssp_path: str | Path, stop_time: float | None = None,
              parameter_set: str | None = PARAMETER_SET,
-             stop_when: tuple[str, str] | None = scenario.STOP_WHEN, timeout: float = 600.0) -> EcosResult:
+             stop_when: tuple[str, str] | None = scenario.STOP_WHEN, timeout: float = 600.0,
+             direct: bool = False) -> EcosResult:
     """Run the ``.ssp`` (or unpacked SSP folder) in ecos in a child process, to ``stop_time`` (default:
-    the SSD's) or until ``stop_when`` becomes true; ``parameter_set`` None calls a plain ``init()``."""
+    the SSD's) or until ``stop_when`` becomes true; ``parameter_set`` None calls a plain ``init()``.
+    ``direct``: ecos is given the system's FMUs, connections and parameter set through its API
+    (``EcosSimulationStructure``) instead of the ``.ssp``."""
+    from fmpy import read_model_description
+
+    from ..wiring import variables
+
     path = Path(ssp_path).resolve()
-    with read_system(path) as system:
+    with tempfile.TemporaryDirectory(prefix="abs-cosim-ecos-") as tmp, read_system(path) as system:
         stop = system.stop_time if stop_time is None else stop_time
-        step = system.step
-        outputs = {}
-        from fmpy import read_model_description
+        outputs, types = {}, {}
         for comp, fmu in system.components.items():
-            md = read_model_description(str(fmu))
-            outputs[comp] = [(v.name, v.type) for v in md.modelVariables if v.causality == "output"]
-            outputs[comp + "/parameters"] = [(v.name, v.type) for v in md.modelVariables
-                                             if v.causality == "parameter"]
-    with tempfile.TemporaryDirectory(prefix="abs-cosim-ecos-") as tmp:
+            found = variables(read_model_description(str(fmu))).values()   # FMI 2.0 type names, FMI 2.0 and 3.0
+            types[comp] = {v.name: v.type for v in found}
+            outputs[comp] = [(v.name, v.type) for v in found if v.causality == "output"]
+            outputs[comp + "/parameters"] = [(v.name, v.type) for v in found if v.causality == "parameter"]
+        structure = _structure(system, types) if direct else None
         job = Path(tmp) / "job.json"
         out = Path(tmp) / "out.npz"
-        job.write_text(json.dumps({"ssp": str(path), "stop": stop, "step": step, "parameter_set": parameter_set,
+        job.write_text(json.dumps({"ssp": str(path), "stop": stop, "step": system.step, "parameter_set": parameter_set,
                                    "stop_when": list(stop_when) if stop_when else None,
-                                   "outputs": outputs, "out": str(out)}))
+                                   "outputs": outputs, "out": str(out), "structure": structure}))
         proc = subprocess.run([sys.executable, "-m", "cosim.engines.ecos", str(job)], capture_output=True,
                               text=True, timeout=timeout, env=os.environ.copy())
         if not out.exists():
@@ -123,6 +128,33 @@ def simulate(ssp_path: str | Path, stop_time: float | None = None,
             data = npz["data"]
             meta = json.loads(str(npz["meta"]))
     return EcosResult(data, meta["parameters"], meta["error"], meta["stopped_by"], meta["wall_time"])
+
+
+def _structure(system, types: dict[str, dict[str, str]]) -> dict[str, Any]:
+    """What ``EcosSimulationStructure`` is given for a direct run: the FMUs, the connections with their
+    type, and the system's parameters as one named set (``component::variable``)."""
+    connections = [[f"{c.source}::{c.output}", f"{c.target}::{c.input}", types[c.source][c.output]]
+                   for c in system.connections]
+    parameters = {f"{comp}::{name}": value for comp, values in system.parameters.items()
+                  for name, value in values.items()}
+    return {"models": {comp: str(fmu) for comp, fmu in system.components.items()}, "connections": connections,
+            "parameters": parameters}
+
+
+def _direct(structure: dict[str, Any], step: float):
+    """An ``EcosSimulation`` built from :func:`_structure` (the FMUs, not the ``.ssp``)."""
+    from ecospy import EcosSimulation
+    from ecospy.EcosSimulationStructure import EcosSimulationStructure
+
+    built = EcosSimulationStructure()
+    for comp, fmu in structure["models"].items():
+        built.add_model(comp, fmu)
+    connect = {"Real": built.make_real_connection, "Integer": built.make_int_connection,
+               "Boolean": built.make_bool_connection, "String": built.make_string_connection}
+    for source, sink, kind in structure["connections"]:
+        connect[kind](source, sink)
+    built.add_parameter_set(PARAMETER_SET, structure["parameters"])
+    return EcosSimulation(step_size=step, structure=built)
 
 
 def stepping_time(ssp_path: str | Path, steps: int, parameter_set: str | None = PARAMETER_SET,
@@ -151,7 +183,8 @@ def _time_child(job: dict) -> None:
     from ecospy.lib import EcosLib
 
     EcosLib.set_log_level("warn")
-    sim = EcosSimulation(step_size=job["step"], ssp_path=job["ssp"])
+    sim = (_direct(job["structure"], job["step"]) if job.get("structure")
+           else EcosSimulation(step_size=job["step"], ssp_path=job["ssp"]))
     if not sim.init(parameter_set=job["parameter_set"]):
         raise SystemExit(f"init failed: {EcosLib.get_last_error()}")
     t0 = _time.perf_counter()
@@ -175,7 +208,8 @@ def _child(job_path: str) -> None:
     outputs = {c: v for c, v in job["outputs"].items() if not c.endswith("/parameters")}
     params = {c[: -len("/parameters")]: v for c, v in job["outputs"].items() if c.endswith("/parameters")}
     columns = [(f"{c}.{n}", t) for c, vs in outputs.items() for n, t in vs if t in ("Real", "Integer", "Boolean")]
-    sim = EcosSimulation(step_size=job["step"], ssp_path=job["ssp"])
+    sim = (_direct(job["structure"], job["step"]) if job.get("structure")
+           else EcosSimulation(step_size=job["step"], ssp_path=job["ssp"]))
     getters = {"Real": sim.get_real, "Integer": sim.get_integer, "Boolean": sim.get_bool, "String": sim.get_string}
     idents = [(name.replace(".", "::", 1), getters[t]) for name, t in columns]
     rows: list[list[Any]] = []

@@ -59,7 +59,7 @@ def master(packed, name, algorithm="jacobi"):
         assert result.error is None, result.error
         assert result.stopped_by == "plant.stopped"
         return result.data
-    return cached(("master", name, algorithm), run)
+    return cached(("master", str(packed[name]), algorithm), run)
 
 
 def worst(a, b, names, shift=0):
@@ -160,3 +160,36 @@ def test_container_fmu_is_our_gauss_seidel_master(packed, name, tmp_path):
         {s: TOLERANCE for s in SIGNALS}
     # Gauss-Seidel is not Jacobi here: the comparison can tell the two algorithms apart
     assert worst(ours, master(packed, name), ["controller.brake_torque"])["controller.brake_torque"] > 1.0
+
+
+# -- FMI 3.0: the same systems with the FMI 3.0 FMUs ------------------------------------------------------
+@pytest.fixture(scope="module")
+def packed3(fmus3):
+    """The FMI 3.0 systems (build/fmi3/ssp: the same SSD and SSVs, FMI 3.0 FMUs inside)."""
+    return {name: ssp.pack(name, ROOT / "build" / "fmi3" / "ssp", fmu_dir=ROOT / "build" / "fmi3" / "fmus")[0]
+            for name in SYSTEMS}
+
+
+@pytest.mark.parametrize("direct", [False, True], ids=["from-the-ssp", "direct"])
+@pytest.mark.parametrize("name", SYSTEMS)
+def test_ecos_runs_the_fmi3_systems_as_our_jacobi_master(ecos_engine, packed, packed3, name, direct):
+    """ecos on the FMI 3.0 FMUs, from the .ssp unmodified and given the FMUs, connections and parameter
+    set through its API (``direct``): the same rows as our master on the FMI 3.0 FMUs, which are the
+    rows of the FMI 2.0 master (tests/system/test_fmi3.py); the torque one row early, as in FMI 2.0.
+    Tolerance 0.0, measured: the same Python model, the same doubles, the same Jacobi order."""
+    result = ecos_engine.simulate(packed3[name], direct=direct)
+    assert result.error is None, result.error
+    assert result.parameters["plant"]["noise_power"] == 1e-8, "the parameter set was applied"
+    ours = master(packed3, name)
+    assert result.stopped_by == "plant.stopped" and len(result.data) == len(ours)
+    assert worst(result.data, ours, PLANT_SIGNALS) == {s: TOLERANCE for s in PLANT_SIGNALS}
+    assert worst(result.data, ours, FEEDTHROUGH_SIGNALS, shift=1) == {s: TOLERANCE for s in FEEDTHROUGH_SIGNALS}
+    assert worst(ours, master(packed, name), SIGNALS) == {s: 0.0 for s in SIGNALS}, "FMI 3.0 = FMI 2.0"
+
+
+def test_libcosim_refuses_fmi3_with_a_message(packed3):
+    """libcosim 0.0.6 reads FMI 1.0 and 2.0 only: the FMI 3.0 systems are for the other engines."""
+    from cosim.engines import libcosim
+
+    with pytest.raises(libcosim.LibcosimError, match="Unsupported FMI version for FMU"):
+        libcosim.simulate(packed3["pid-constant"])
