@@ -138,6 +138,16 @@ def main(argv=None) -> int:
           f"set_real (5) {best(controller_set):.2f}; controller compute {best(C.compute):.2f} against its "
           f"core's evaluate {best(lambda: C.core.evaluate(*x)):.2f}; reference compute {best(R.compute):.2f} "
           f"against {best(lambda: R.core.evaluate(x[4])):.2f}")
+    contract = {}
+    for label, o in (("plant", P), ("reference", R), ("controller", C)):
+        t0, h = o._next_point, 1e-3
+
+        def check(o=o, t0=t0, h=h):
+            o.check_step(t0, h)
+            o.stepped(t0 - h, h)       # the same next point again (to the step's rounding)
+        contract[label] = best(check)
+    print("step contract alone [µs] (check_step + stepped, what do_step adds around the model's step): "
+          + ", ".join(f"{k} {v:.2f}" for k, v in contract.items()) + f"; a step of the three {sum(contract.values()):.2f}")
     plant = reused.slaves["plant"]
     reals = [n for n in plant.names("output") if plant.variable(n).type == "Real"]
     print(f"FMI calls alone through the master's getters [µs]: plant fmi2GetReal (13) "

@@ -49,6 +49,8 @@ SHARED_SCRIPT = "abs_cosim_fmi.py"
 FMI_CHOICES = {"2": (2,), "3": (3,), "both": (2, 3)}
 DEFAULT_FMI = "2"
 BUILD_PYTHON_FILE = "abs_cosim_python.txt"
+#: The variable table the loader checks value references against (fmus/loader/contract.c).
+VARIABLES_FILE = "abs_cosim_variables.txt"
 #: The oldest glibc the zig-built loader asks for (pythonfmu's own library needs 2.32 anyway).
 ZIG_TARGET = "x86_64-linux-gnu.2.17"
 
@@ -75,18 +77,27 @@ class Face:
 #: library's, not the FMU's (whose Linux binary is the loader), so they are left out.
 FACES: dict[int, Face] = {
     2: Face(2, "pythonfmu", "abs_cosim_fmi2.py", "Fmi2Slave", "linux64", "win64", "pythonfmu_export.so",
-            ("interpreter.h", "interpreter.c", "fmi2.c")),
+            ("interpreter.h", "interpreter.c", "contract.h", "contract.c", "fmi2.c")),
     3: Face(3, "pythonfmu3", "abs_cosim_fmi3.py", "Fmi3Slave", "x86_64-linux", "x86_64-windows",
-            "pythonfmu3_export.so", ("interpreter.h", "interpreter.c", "fmi3.c"), drop=("sources/",)),
+            "pythonfmu3_export.so", ("interpreter.h", "interpreter.c", "contract.h", "contract.c", "fmi3.c"),
+            drop=("sources/",)),
 }
 #: The loader's files of FMI 2.0 (kept for the fingerprint tests).
 LOADER_FILES: tuple[str, ...] = FACES[2].loader
 #: Names the FMI 2.0 loader expects inside the FMU.
 EXPORT_LIBRARY = FACES[2].export_library
 
-#: The script of every FMU: the face first (its methods win), the model, the export library's class
-#: last. pythonfmu3 finds the class by matching ``class <Name>(... Fmi3Slave ...):`` in this text.
-SCRIPT = '''"""{model} as an FMI {fmi}.0 co-simulation FMU: the model of {model}.py behind the FMI {fmi}.0 face
+#: The script of every FMU: its class has the face first (its methods win), the model, the export
+#: library's class last. pythonfmu3 finds the class by matching ``class <Name>(... Fmi3Slave ...):``
+#: in this text; pythonfmu runs the script at every instantiation, so its class is made once by
+#: ``abs_cosim_fmi2.script_class`` (docs/PYTHONFMU.md#class-per-instance).
+SCRIPT = {2: '''"""{model} as an FMI 2.0 co-simulation FMU: the model of {model}.py behind the FMI 2.0 face
+(written by abs-cosim build)."""
+import {face} as fmi
+import {model} as model
+
+{model} = fmi.script_class("{module}", model.{model})
+''', 3: '''"""{model} as an FMI 3.0 co-simulation FMU: the model of {model}.py behind the FMI 3.0 face
 (written by abs-cosim build)."""
 import {face} as fmi
 import {model} as model
@@ -94,7 +105,7 @@ import {model} as model
 
 class {model}(fmi.Face, model.{model}, fmi.{base}):
     pass
-'''
+'''}
 
 
 def fmu_folder(out: Path, fmi: int) -> Path:
@@ -130,7 +141,8 @@ class FmuRecipe:
     def script(self) -> str:
         """The text of the FMU's script (:data:`SCRIPT`)."""
         face = self.face
-        return SCRIPT.format(model=self.name, fmi=face.fmi, face=Path(face.script).stem, base=face.base)
+        return SCRIPT[face.fmi].format(model=self.name, face=Path(face.script).stem, base=face.base,
+                                       module=face.module(self.name))
 
     def sources(self) -> dict[str, Path]:
         """Name inside the FMU's resources -> file, for everything the FMU bundles besides its script."""
@@ -288,9 +300,20 @@ def _install_loader(built: Path, recipe: FmuRecipe, loader: Path, out: Path) -> 
                     dst.writestr(entry, content)
             else:
                 dst.writestr(info, data)
-        record = zipfile.ZipInfo(f"resources/{BUILD_PYTHON_FILE}", src.getinfo("modelDescription.xml").date_time)
-        record.external_attr = 0o100644 << 16
-        dst.writestr(record, sys.executable + "\n")
+        stamp = src.getinfo("modelDescription.xml").date_time
+        for name, text in ((BUILD_PYTHON_FILE, sys.executable + "\n"), (VARIABLES_FILE, _variable_table(built))):
+            record = zipfile.ZipInfo(f"resources/{name}", stamp)
+            record.external_attr = 0o100644 << 16
+            dst.writestr(record, text)
+
+
+def _variable_table(fmu: Path) -> str:
+    """``<value reference> <type> <causality> <variability>`` per variable of the built FMU: what the
+    loader's call contract checks a get or set against (fmus/loader/contract.c)."""
+    from fmpy import read_model_description
+
+    md = read_model_description(str(fmu))
+    return "".join(f"{v.valueReference} {v.type} {v.causality} {v.variability}\n" for v in md.modelVariables)
 
 
 def check_sources() -> None:

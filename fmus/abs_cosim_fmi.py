@@ -62,13 +62,16 @@ from xml.etree.ElementTree import Element, SubElement
 from plant.units import UNITS
 from plant.version import __version__
 
-#: (class, FMI type, value references...) -> a function returning those variables of an instance as a
-#: list (the export libraries read the result with PyList_GetItem): one ``operator.attrgetter`` on the
-#: core when every variable is an output. Built at the first read of a batch; the value references of a
-#: class are the same in every instance (registered in the order of ``VARIABLES``).
+#: (class name, FMI type, value references...) -> a function returning those variables of an instance
+#: as a list (the export libraries read the result with PyList_GetItem): one ``operator.attrgetter`` on
+#: the core when every variable is an output. Built at the first read of a batch; the value references
+#: of a class are the same in every instance (registered in the order of ``VARIABLES``). Keyed by the
+#: class's name, not the class: pythonfmu makes a new class per instance, which must not be kept alive.
 _BATCHES: dict = {}
 
 _NS = uuid.UUID("5d0c5f6e-8a8e-4c59-9d5e-2f1f6a0b4a11")
+_INF = math.inf
+_ULPS4 = 4 * sys.float_info.epsilon
 
 
 @dataclass(frozen=True)
@@ -183,6 +186,7 @@ class CoreModel:
         self._stale = False            # a parameter was set there since the core was built
         self._next_point: float | None = None   # where the next communication step must start
         self._last_step = 0.0
+        self._window = 0.0                      # how far a host's communication point may be from it
         self.declare_variables()
         self._tables()
         self.core = self.make_core(self.parameters())
@@ -252,7 +256,7 @@ class CoreModel:
             self._rebuild()
         if self._dirty and self.FEEDTHROUGH:
             self._refresh()
-        key = (type(self), kind, *vrs)
+        key = (type(self).__qualname__, kind, *vrs)
         read = _BATCHES.get(key)
         if read is None:
             read = self._batch_reader(kind, vrs)
@@ -372,21 +376,23 @@ class CoreModel:
         """ValueError (the step is refused with Discard) for a step that is not a finite number
         >= 0, a communication point that is not finite, or one that is not the previous point plus the
         previous step (going back or jumping ahead): the model has no way to represent either."""
-        if not (isinstance(step_size, float) and math.isfinite(step_size) and step_size >= 0.0):
+        # comparisons only, on the hot path (a chained comparison is False for NaN and the infinities)
+        if not (0.0 <= step_size < _INF) or step_size.__class__ is not float:
             raise ValueError(f"communication step {step_size!r} is not allowed: must be a finite number >= 0 s")
-        if not math.isfinite(current_time):
+        if not (-_INF < current_time < _INF):
             raise ValueError(f"communication point {current_time!r} is not allowed: must be finite")
         expected = self._next_point
-        if expected is not None:
-            tolerance = self.TIME_TOLERANCE * self._last_step + 4 * sys.float_info.epsilon * abs(expected)
-            if abs(current_time - expected) > tolerance:
-                raise ValueError(f"communication point {current_time!r} s is not the end of the previous "
-                                 f"step ({expected!r} s): going back or jumping ahead is not supported")
+        if expected is not None and abs(current_time - expected) > self._window:
+            raise ValueError(f"communication point {current_time!r} s is not the end of the previous "
+                             f"step ({expected!r} s): going back or jumping ahead is not supported")
 
     def stepped(self, current_time: float, step_size: float) -> None:
-        """Remember where the next communication step has to start."""
-        self._next_point = current_time + step_size
+        """Remember where the next communication step has to start, and how far from it a host's point may
+        be: ``TIME_TOLERANCE`` of the step and 4 ulps of the point."""
+        expected = current_time + step_size
+        self._next_point = expected
         self._last_step = step_size
+        self._window = self.TIME_TOLERANCE * step_size + _ULPS4 * abs(expected)
 
     #: Attributes of an instance that are not its state (the export library's tables, the log, identity).
     _NOT_STATE = frozenset({"vars", "log_queue", "_get", "_set", "instance_name", "resources", "visible",
@@ -514,6 +520,8 @@ class ControllerModel(SampledModel):
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
+        if "CORE" not in vars(cls):
+            return               # a script's class over the model (docs/PYTHONFMU.md#class-per-instance)
         from controllers.base import INPUTS, OUTPUTS
 
         cls.INPUT_NAMES = tuple(INPUTS)
@@ -526,6 +534,8 @@ class ReferenceModel(SampledModel):
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
+        if "CORE" not in vars(cls):
+            return
         from controllers.reference import OUTPUTS
 
         cls.INPUT_NAMES = ("vehicle_speed",)
@@ -539,6 +549,8 @@ class RigModel(CoreModel):
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
+        if "CORE" not in vars(cls):
+            return
         from plant.parameters import RIG_PARAMETERS
         from plant.system import OUTPUTS
 

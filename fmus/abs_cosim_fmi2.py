@@ -1,9 +1,10 @@
 """The FMI 2.0 face of the abs-cosim FMUs: pythonfmu 0.7.0's variable classes, enumerations, log and model
 description over the version-neutral adapter ``abs_cosim_fmi`` (bundled into every FMI 2.0 FMU).
 
-``cosim.build`` writes each FMU's script as ``class <Model>(Face, <the model of fmus/<Model>.py>,
-Fmi2Slave)``. The pythonfmu defects handled here (stray reference decrements of the script's globals,
-the model description): docs/PYTHONFMU.md.
+``cosim.build`` writes each FMU's script as ``<Model> = fmi.script_class(...)``: the class
+``<Model>(Face, <the model of fmus/<Model>.py>, Fmi2Slave)``, made once. The pythonfmu defects handled
+here (a class per instance, stray reference decrements of the script's globals, the model
+description): docs/PYTHONFMU.md.
 """
 from __future__ import annotations
 
@@ -15,10 +16,23 @@ from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variab
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Status
 
-__all__ = ["Face", "Fmi2Slave"]
+__all__ = ["Face", "Fmi2Slave", "script_class"]
 
 #: One reference to the script module's globals per instance (docs/PYTHONFMU.md#stray-decref).
 _PINNED: list = []
+#: (script module, model) -> the FMU class (:func:`script_class`).
+_CLASSES: dict = {}
+
+
+def script_class(module: str, model: type) -> type:
+    """The FMU class of the script ``module`` over ``model``, made the first time only: pythonfmu 0.7.0
+    runs the script again at every fmi2Instantiate and keeps every class defined there alive
+    (docs/PYTHONFMU.md#class-per-instance), so the script binds this one instead of defining its own."""
+    key = (module, model)
+    if key not in _CLASSES:
+        _CLASSES[key] = type(model.__name__, (Face, model, Fmi2Slave),
+                             {"__module__": module, "__qualname__": model.__name__})
+    return _CLASSES[key]
 
 
 class UnitReal(Real):

@@ -332,7 +332,8 @@ def collect(tries: int, examples: int) -> list[tuple]:
         # the scratch folders' random names say nothing: shown as WORK and TMPDIR
         rows = [(f, c, n, str(o).replace(str(r.tmpdir), "TMPDIR").replace(str(r.work), "WORK"), ok)
                 for f, c, n, o, ok in rows]
-    return rows + contracts() + fuzz(examples)
+    from .reliability_fmu import fmu_rows
+    return rows + contracts() + fuzz(examples) + fmu_rows()
 
 
 def markdown(rows: list[tuple], tries: int, examples: int, seconds: float) -> str:

@@ -12,9 +12,14 @@
  *  - After a call returns fmi2Fatal, nothing reaches pythonfmu for that instance any more: calls
  *    return fmi2Error (logged), and fmi2FreeInstance only forgets the instance (docs/PYTHONFMU.md,
  *    "fatal errors").
+ *  - The FMI 2.0 call contract (contract.c): a call out of order (fmi2DoStep before initialization), an
+ *    unknown or mistyped value reference, an FMU state the instance did not issue or already freed,
+ *    and the functions the FMUs do not offer (serialised states, derivatives, fmi2CancelStep) are
+ *    refused with fmi2Error and a message, and change nothing; pythonfmu answered fmi2OK, or fmi2Fatal.
+ *    fmi2FreeInstance frees the states the host left.
  *
- * Built by cosim/build.py (cc or `python -m ziglang cc`) with interpreter.c and the FMI 2.0 headers
- * fmpy ships.
+ * Built by cosim/build.py (cc or `python -m ziglang cc`) with interpreter.c, contract.c and the FMI
+ * 2.0 headers fmpy ships.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
@@ -23,6 +28,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "contract.h"
 #include "fmi2Functions.h"
 #include "interpreter.h"
 
@@ -93,6 +99,7 @@ typedef struct {
     fmi2CallbackFunctions host;        /* the host's callbacks */
     fmi2CallbackFunctions relay;       /* what pythonfmu gets: relay_logger, environment = this */
     char *name;
+    Contract contract;                 /* phase, value references, FMU states */
 } Instance;
 
 static const char *status_category(fmi2Status s) {
@@ -167,6 +174,7 @@ static Instance *new_instance(const char *name, const fmi2CallbackFunctions *fun
 static void delete_instance(Instance *in) {
     if (!in) return;
     in->magic = 0;
+    contract_free(&in->contract);
     text_free(&in->captured);
     free(in->name);
     free(in);
@@ -203,6 +211,8 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         goto cleanup;
     }
     real.SetDebugLogging(in->inner, loggingOn, 0, NULL);
+    in->contract.phase = INSTANTIATED;
+    in->contract.variables = variables_of(resources);
     if (in->captured.n && loggingOn && in->host.logger) /* not expected on success; passed on as pythonfmu would */
         in->host.logger(in->host.componentEnvironment, name, fmi2OK, "logAll", text_str(&in->captured));
     text_free(&in->captured);
@@ -233,8 +243,29 @@ static Instance *usable(fmi2Component c, const char *function) {
     return in;
 }
 
-static fmi2Status seen(Instance *in, fmi2Status status) {
+/* fmi2Error with the reason, which the contract left in why. */
+static fmi2Status refused(Instance *in, const char *function, Text *why) {
+    say(&in->host, in->name, fmi2Error, "%s refused: %s", function, text_str(why));
+    text_free(why);
+    return fmi2Error;
+}
+
+/* The instance, if usable and in one of `phases` (else NULL, logged). */
+static Instance *in_phase(fmi2Component c, unsigned phases, const char *function) {
+    Instance *in = usable(c, function);
+    Text why = {0};
+    if (in && !phase_allows(&in->contract, phases, function, &why)) {
+        refused(in, function, &why);
+        return NULL;
+    }
+    return in;
+}
+
+/* The status of a forwarded call; after fmi2Fatal nothing reaches pythonfmu any more, after success
+ * the instance moves to phase `next` (0: stays). */
+static fmi2Status seen(Instance *in, fmi2Status status, unsigned next) {
     if (status == fmi2Fatal) in->fatal = 1;
+    else if (status <= fmi2Warning && next) in->contract.phase = next;
     return status;
 }
 
@@ -242,6 +273,11 @@ void fmi2FreeInstance(fmi2Component c) {
     Instance *in = (Instance *)c;
     if (!in || in->magic != MAGIC) return;
     if (in->fatal) return; /* deliberately leaked: pythonfmu already released its objects (docs/PYTHONFMU.md) */
+    while (in->contract.n_states) { /* the states the host did not free (pythonfmu would keep them) */
+        fmi2FMUstate state = in->contract.states[0];
+        real.FreeFMUstate(in->inner, &state);
+        state_remove(&in->contract, in->contract.states[0]);
+    }
     real.FreeInstance(in->inner);
     delete_instance(in);
 }
@@ -249,62 +285,134 @@ void fmi2FreeInstance(fmi2Component c) {
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
                                const fmi2String categories[]) {
     Instance *in = usable(c, "fmi2SetDebugLogging");
-    return in ? seen(in, real.SetDebugLogging(in->inner, loggingOn, nCategories, categories)) : fmi2Error;
+    return in ? seen(in, real.SetDebugLogging(in->inner, loggingOn, nCategories, categories), 0) : fmi2Error;
 }
 
-#define FORWARD(function, params, args)                                                  \
+/* A call allowed in `phases` that leads to `next` (0: the phase stays). */
+#define FORWARD(function, phases, next, params, args)                                   \
     fmi2Status fmi2##function params {                                                   \
-        Instance *in = usable(c, "fmi2" #function);                                      \
-        return in ? seen(in, real.function args) : fmi2Error;                            \
+        Instance *in = in_phase(c, phases, "fmi2" #function);                            \
+        return in ? seen(in, real.function args, next) : fmi2Error;                      \
     }
 
-FORWARD(SetupExperiment, (fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance, fmi2Real startTime,
-                          fmi2Boolean stopTimeDefined, fmi2Real stopTime),
+FORWARD(SetupExperiment, INSTANTIATED, 0,
+        (fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance, fmi2Real startTime,
+         fmi2Boolean stopTimeDefined, fmi2Real stopTime),
         (in->inner, toleranceDefined, tolerance, startTime, stopTimeDefined, stopTime))
-FORWARD(EnterInitializationMode, (fmi2Component c), (in->inner))
-FORWARD(ExitInitializationMode, (fmi2Component c), (in->inner))
-FORWARD(Terminate, (fmi2Component c), (in->inner))
-FORWARD(Reset, (fmi2Component c), (in->inner))
-FORWARD(GetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]),
-        (in->inner, vr, nvr, value))
-FORWARD(GetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[]),
-        (in->inner, vr, nvr, value))
-FORWARD(GetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[]),
-        (in->inner, vr, nvr, value))
-FORWARD(GetString, (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[]),
-        (in->inner, vr, nvr, value))
-FORWARD(SetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]),
-        (in->inner, vr, nvr, value))
-FORWARD(SetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[]),
-        (in->inner, vr, nvr, value))
-FORWARD(SetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[]),
-        (in->inner, vr, nvr, value))
-FORWARD(SetString, (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[]),
-        (in->inner, vr, nvr, value))
-FORWARD(GetFMUstate, (fmi2Component c, fmi2FMUstate *state), (in->inner, state))
-FORWARD(SetFMUstate, (fmi2Component c, fmi2FMUstate state), (in->inner, state))
-FORWARD(FreeFMUstate, (fmi2Component c, fmi2FMUstate *state), (in->inner, state))
-FORWARD(SerializedFMUstateSize, (fmi2Component c, fmi2FMUstate state, size_t *size), (in->inner, state, size))
-FORWARD(SerializeFMUstate, (fmi2Component c, fmi2FMUstate state, fmi2Byte serializedState[], size_t size),
-        (in->inner, state, serializedState, size))
-FORWARD(DeSerializeFMUstate, (fmi2Component c, const fmi2Byte serializedState[], size_t size, fmi2FMUstate *state),
-        (in->inner, serializedState, size, state))
-FORWARD(GetDirectionalDerivative,
-        (fmi2Component c, const fmi2ValueReference vUnknown_ref[], size_t nUnknown,
-         const fmi2ValueReference vKnown_ref[], size_t nKnown, const fmi2Real dvKnown[], fmi2Real dvUnknown[]),
-        (in->inner, vUnknown_ref, nUnknown, vKnown_ref, nKnown, dvKnown, dvUnknown))
-FORWARD(SetRealInputDerivatives,
-        (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer order[], const fmi2Real value[]),
-        (in->inner, vr, nvr, order, value))
-FORWARD(GetRealOutputDerivatives,
-        (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer order[], fmi2Real value[]),
-        (in->inner, vr, nvr, order, value))
-FORWARD(DoStep, (fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
-                 fmi2Boolean noSetFMUStatePriorToCurrentPoint),
+FORWARD(EnterInitializationMode, INSTANTIATED, INITIALIZATION, (fmi2Component c), (in->inner))
+FORWARD(ExitInitializationMode, INITIALIZATION, STEPPING, (fmi2Component c), (in->inner))
+FORWARD(Terminate, STEPPING, TERMINATED, (fmi2Component c), (in->inner))
+FORWARD(Reset, ANY_PHASE, INSTANTIATED, (fmi2Component c), (in->inner))
+FORWARD(DoStep, STEPPING, 0, (fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
+                              fmi2Boolean noSetFMUStatePriorToCurrentPoint),
         (in->inner, currentCommunicationPoint, communicationStepSize, noSetFMUStatePriorToCurrentPoint))
-FORWARD(CancelStep, (fmi2Component c), (in->inner))
-FORWARD(GetStatus, (fmi2Component c, const fmi2StatusKind s, fmi2Status *value), (in->inner, s, value))
-FORWARD(GetRealStatus, (fmi2Component c, const fmi2StatusKind s, fmi2Real *value), (in->inner, s, value))
-FORWARD(GetIntegerStatus, (fmi2Component c, const fmi2StatusKind s, fmi2Integer *value), (in->inner, s, value))
-FORWARD(GetBooleanStatus, (fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value), (in->inner, s, value))
-FORWARD(GetStringStatus, (fmi2Component c, const fmi2StatusKind s, fmi2String *value), (in->inner, s, value))
+FORWARD(GetStatus, STEPPING, 0, (fmi2Component c, const fmi2StatusKind s, fmi2Status *value), (in->inner, s, value))
+FORWARD(GetRealStatus, STEPPING, 0, (fmi2Component c, const fmi2StatusKind s, fmi2Real *value), (in->inner, s, value))
+FORWARD(GetIntegerStatus, STEPPING, 0, (fmi2Component c, const fmi2StatusKind s, fmi2Integer *value),
+        (in->inner, s, value))
+FORWARD(GetBooleanStatus, STEPPING, 0, (fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value),
+        (in->inner, s, value))
+FORWARD(GetStringStatus, STEPPING, 0, (fmi2Component c, const fmi2StatusKind s, fmi2String *value),
+        (in->inner, s, value))
+
+/* Gets in any phase, sets where the variable may be set; every value reference declared, of the type. */
+#define VALUES(function, kind, set, phases, ctype)                                                       \
+    fmi2Status fmi2##function(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, ctype value[]) { \
+        Instance *in = in_phase(c, phases, "fmi2" #function);                                             \
+        Text why = {0};                                                                                   \
+        if (!in) return fmi2Error;                                                                        \
+        if (!values_allowed(&in->contract, kind, set, vr, nvr, "fmi2" #function, &why))                  \
+            return refused(in, "fmi2" #function, &why);                                                   \
+        return seen(in, real.function(in->inner, vr, nvr, value), 0);                                    \
+    }
+
+#define SETTABLE (INSTANTIATED | INITIALIZATION | STEPPING)
+VALUES(GetReal, KIND_REAL, 0, ANY_PHASE, fmi2Real)
+VALUES(GetInteger, KIND_INTEGER, 0, ANY_PHASE, fmi2Integer)
+VALUES(GetBoolean, KIND_BOOLEAN, 0, ANY_PHASE, fmi2Boolean)
+VALUES(GetString, KIND_STRING, 0, ANY_PHASE, fmi2String)
+VALUES(SetReal, KIND_REAL, 1, SETTABLE, const fmi2Real)
+VALUES(SetInteger, KIND_INTEGER, 1, SETTABLE, const fmi2Integer)
+VALUES(SetBoolean, KIND_BOOLEAN, 1, SETTABLE, const fmi2Boolean)
+VALUES(SetString, KIND_STRING, 1, SETTABLE, const fmi2String)
+
+/* ---- FMU states: only those this instance issued and has not freed ------------------------------- */
+#define STATE_PHASES (INITIALIZATION | STEPPING | TERMINATED)
+
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
+    Instance *in = in_phase(c, STATE_PHASES, "fmi2GetFMUstate");
+    Text why = {0};
+    if (!in) return fmi2Error;
+    if (!state) text_add(&why, "the state argument is NULL");
+    else if (*state && !state_known(&in->contract, *state))
+        text_add(&why, "*FMUstate is not NULL and not a state of this instance (FMI 2.0: it may only name one to "
+                       "update)");
+    if (why.n || why.failed) return refused(in, "fmi2GetFMUstate", &why);
+    fmi2FMUstate old = *state, fresh = NULL;
+    fmi2Status status = seen(in, real.GetFMUstate(in->inner, &fresh), 0);
+    if (status > fmi2Warning) return status;
+    if (old) { /* pythonfmu makes a new one: the old one is released, as FMI 2.0 lets an FMU reuse it */
+        real.FreeFMUstate(in->inner, &old);
+        state_remove(&in->contract, *state);
+    }
+    *state = fresh;
+    if (!state_add(&in->contract, fresh, &why)) return refused(in, "fmi2GetFMUstate", &why);
+    return status;
+}
+
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
+    Instance *in = in_phase(c, STATE_PHASES, "fmi2SetFMUstate");
+    Text why = {0};
+    if (!in) return fmi2Error;
+    if (!state_known(&in->contract, state)) {
+        text_add(&why, "the state is not one this instance issued and has not freed (another instance's, or a "
+                       "freed one)");
+        return refused(in, "fmi2SetFMUstate", &why);
+    }
+    return seen(in, real.SetFMUstate(in->inner, state), 0);
+}
+
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
+    Instance *in = usable(c, "fmi2FreeFMUstate");
+    Text why = {0};
+    if (!in) return fmi2Error;
+    if (!state || !*state) return fmi2OK; /* FMI 2.0: a NULL state is ignored */
+    if (!state_known(&in->contract, *state)) {
+        text_add(&why, "the state is not one this instance issued, or it was freed already");
+        return refused(in, "fmi2FreeFMUstate", &why);
+    }
+    fmi2Status status = seen(in, real.FreeFMUstate(in->inner, state), 0);
+    if (status <= fmi2Warning) {
+        state_remove(&in->contract, *state);
+        *state = NULL;
+    }
+    return status;
+}
+
+/* ---- what the FMUs do not offer: fmi2Error with a message ----------------------------------------- */
+static fmi2Status refuse(fmi2Component c, const char *function, const char *reason) {
+    Instance *in = usable(c, function);
+    Text why = {0};
+    if (!in) return fmi2Error;
+    text_add(&why, "%s", reason);
+    return refused(in, function, &why);
+}
+
+#define REFUSE(function, reason, ...) \
+    fmi2Status fmi2##function(fmi2Component c, __VA_ARGS__) { return refuse(c, "fmi2" #function, reason); }
+
+REFUSE(SerializedFMUstateSize, "not supported (canSerializeFMUstate = false)", fmi2FMUstate state, size_t *size)
+REFUSE(SerializeFMUstate, "not supported (canSerializeFMUstate = false)", fmi2FMUstate state,
+       fmi2Byte serializedState[], size_t size)
+REFUSE(DeSerializeFMUstate, "not supported (canSerializeFMUstate = false)", const fmi2Byte serializedState[],
+       size_t size, fmi2FMUstate *state)
+REFUSE(GetDirectionalDerivative, "not supported (providesDirectionalDerivative = false)",
+       const fmi2ValueReference vUnknown_ref[], size_t nUnknown, const fmi2ValueReference vKnown_ref[], size_t nKnown,
+       const fmi2Real dvKnown[], fmi2Real dvUnknown[])
+REFUSE(SetRealInputDerivatives, "not supported (canInterpolateInputs = false)", const fmi2ValueReference vr[],
+       size_t nvr, const fmi2Integer order[], const fmi2Real value[])
+REFUSE(GetRealOutputDerivatives, "not supported (maxOutputDerivativeOrder = 0)", const fmi2ValueReference vr[],
+       size_t nvr, const fmi2Integer order[], fmi2Real value[])
+fmi2Status fmi2CancelStep(fmi2Component c) {
+    return refuse(c, "fmi2CancelStep", "fmi2DoStep never returns fmi2Pending here (canRunAsynchronuously = false)");
+}

@@ -12,13 +12,15 @@
  *  - fmi3DoStep always writes eventHandlingNeeded, terminateSimulation and earlyReturn.
  *  - A get or set whose number of values is not the number of value references (every variable is a
  *    scalar) is refused: pythonfmu3 would read or write past the end of its lists.
- *  - fmi3FreeFMUState sets the state to NULL, as FMI 3.0 requires (pythonfmu3 leaves it dangling).
  *  - When instantiation cannot succeed it says why through the host's logger (no Python found, numpy
  *    missing, or the Python exception of the FMU's script with its traceback), and returns NULL.
  *  - After a call returns fmi3Fatal, nothing reaches pythonfmu3 for that instance any more: calls
  *    return fmi3Error (logged), and fmi3FreeInstance only forgets the instance.
+ *  - The FMI 3.0 call contract (contract.c): a call out of order, an unknown or mistyped value
+ *    reference, an FMU state the instance did not issue or already freed are refused with fmi3Error
+ *    and a message, and change nothing. fmi3FreeInstance frees the states the host left.
  *
- * Built by cosim/build.py with interpreter.c and the FMI 3.0 headers fmpy ships.
+ * Built by cosim/build.py with interpreter.c, contract.c and the FMI 3.0 headers fmpy ships.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
@@ -27,6 +29,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "contract.h"
 #include "fmi3Functions.h"
 #include "interpreter.h"
 
@@ -86,6 +89,7 @@ typedef struct {
     fmi3InstanceEnvironment environment;
     fmi3LogMessageCallback logger;     /* the host's */
     char *name;
+    Contract contract;                 /* phase, value references, FMU states */
 } Instance;
 
 static const char *status_category(fmi3Status s) {
@@ -142,6 +146,7 @@ static Instance *new_instance(const char *name, fmi3InstanceEnvironment env, fmi
 static void delete_instance(Instance *in) {
     if (!in) return;
     in->magic = 0;
+    contract_free(&in->contract);
     text_free(&in->captured);
     free(in->name);
     free(in);
@@ -181,6 +186,8 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
         goto cleanup;
     }
     real.SetDebugLogging(in->inner, loggingOn, 0, NULL);
+    in->contract.phase = INSTANTIATED;
+    in->contract.variables = variables_of(resources);
     if (in->captured.n && loggingOn && logMessage) /* not expected on success; passed on as pythonfmu3 would */
         logMessage(environment, fmi3OK, "logAll", text_str(&in->captured));
     text_free(&in->captured);
@@ -239,8 +246,29 @@ static Instance *usable(fmi3Instance c, const char *function) {
     return in;
 }
 
-static fmi3Status seen(Instance *in, fmi3Status status) {
+/* fmi3Error with the reason, which the contract left in why. */
+static fmi3Status refused(Instance *in, const char *function, Text *why) {
+    say(in->logger, in->environment, fmi3Error, "%s refused (%s): %s", function, in->name, text_str(why));
+    text_free(why);
+    return fmi3Error;
+}
+
+/* The instance, if usable and in one of `phases` (else NULL, logged). */
+static Instance *in_phase(fmi3Instance c, unsigned phases, const char *function) {
+    Instance *in = usable(c, function);
+    Text why = {0};
+    if (in && !phase_allows(&in->contract, phases, function, &why)) {
+        refused(in, function, &why);
+        return NULL;
+    }
+    return in;
+}
+
+/* The status of a forwarded call; after fmi3Fatal nothing reaches pythonfmu3 any more, after success
+ * the instance moves to phase `next` (0: stays). */
+static fmi3Status seen(Instance *in, fmi3Status status, unsigned next) {
     if (status == fmi3Fatal) in->fatal = 1;
+    else if (status <= fmi3Warning && next) in->contract.phase = next;
     return status;
 }
 
@@ -256,6 +284,11 @@ void fmi3FreeInstance(fmi3Instance c) {
     Instance *in = (Instance *)c;
     if (!in || in->magic != MAGIC) return;
     if (in->fatal) return; /* deliberately leaked: pythonfmu3 already released its objects (docs/PYTHONFMU.md) */
+    while (in->contract.n_states) { /* the states the host did not free (pythonfmu3 would keep them) */
+        fmi3FMUState state = in->contract.states[0];
+        real.FreeFMUState(in->inner, &state);
+        state_remove(&in->contract, in->contract.states[0]);
+    }
     real.FreeInstance(in->inner);
     delete_instance(in);
 }
@@ -263,71 +296,120 @@ void fmi3FreeInstance(fmi3Instance c) {
 fmi3Status fmi3SetDebugLogging(fmi3Instance c, fmi3Boolean loggingOn, size_t nCategories,
                                const fmi3String categories[]) {
     Instance *in = usable(c, "fmi3SetDebugLogging");
-    return in ? seen(in, real.SetDebugLogging(in->inner, loggingOn, nCategories, categories)) : fmi3Error;
+    return in ? seen(in, real.SetDebugLogging(in->inner, loggingOn, nCategories, categories), 0) : fmi3Error;
 }
 
-#define FORWARD(function, params, args)                                                  \
+/* A call allowed in `phases` that leads to `next` (0: the phase stays). */
+#define FORWARD(function, phases, next, params, args)                                   \
     fmi3Status fmi3##function params {                                                   \
-        Instance *in = usable(c, "fmi3" #function);                                      \
-        return in ? seen(in, real.function args) : fmi3Error;                            \
+        Instance *in = in_phase(c, phases, "fmi3" #function);                            \
+        return in ? seen(in, real.function args, next) : fmi3Error;                      \
     }
 
-FORWARD(EnterInitializationMode, (fmi3Instance c, fmi3Boolean toleranceDefined, fmi3Float64 tolerance,
-                                  fmi3Float64 startTime, fmi3Boolean stopTimeDefined, fmi3Float64 stopTime),
+FORWARD(EnterInitializationMode, INSTANTIATED, INITIALIZATION,
+        (fmi3Instance c, fmi3Boolean toleranceDefined, fmi3Float64 tolerance, fmi3Float64 startTime,
+         fmi3Boolean stopTimeDefined, fmi3Float64 stopTime),
         (in->inner, toleranceDefined, tolerance, startTime, stopTimeDefined, stopTime))
-FORWARD(ExitInitializationMode, (fmi3Instance c), (in->inner))
-FORWARD(Terminate, (fmi3Instance c), (in->inner))
-FORWARD(Reset, (fmi3Instance c), (in->inner))
-FORWARD(GetFMUState, (fmi3Instance c, fmi3FMUState *state), (in->inner, state))
-FORWARD(SetFMUState, (fmi3Instance c, fmi3FMUState state), (in->inner, state))
+FORWARD(ExitInitializationMode, INITIALIZATION, STEPPING, (fmi3Instance c), (in->inner))
+FORWARD(Terminate, STEPPING, TERMINATED, (fmi3Instance c), (in->inner))
+FORWARD(Reset, ANY_PHASE, INSTANTIATED, (fmi3Instance c), (in->inner))
 
-fmi3Status fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *state) {
-    Instance *in = usable(c, "fmi3FreeFMUState");
+/* ---- FMU states: only those this instance issued and has not freed ------------------------------- */
+#define STATE_PHASES (INITIALIZATION | STEPPING | TERMINATED)
+
+fmi3Status fmi3GetFMUState(fmi3Instance c, fmi3FMUState *state) {
+    Instance *in = in_phase(c, STATE_PHASES, "fmi3GetFMUState");
+    Text why = {0};
     if (!in) return fmi3Error;
-    if (!state || !*state) return fmi3OK; /* FMI 3.0: a NULL state is ignored */
-    fmi3Status status = seen(in, real.FreeFMUState(in->inner, state));
-    if (status <= fmi3Warning) *state = NULL;
+    if (!state) text_add(&why, "the state argument is NULL");
+    else if (*state && !state_known(&in->contract, *state))
+        text_add(&why, "*FMUState is not NULL and not a state of this instance (FMI 3.0: it may only name one to "
+                       "update)");
+    if (why.n || why.failed) return refused(in, "fmi3GetFMUState", &why);
+    fmi3FMUState old = *state, fresh = NULL;
+    fmi3Status status = seen(in, real.GetFMUState(in->inner, &fresh), 0);
+    if (status > fmi3Warning) return status;
+    if (old) { /* pythonfmu3 makes a new one: the old one is released, as FMI 3.0 lets an FMU reuse it */
+        real.FreeFMUState(in->inner, &old);
+        state_remove(&in->contract, *state);
+    }
+    *state = fresh;
+    if (!state_add(&in->contract, fresh, &why)) return refused(in, "fmi3GetFMUState", &why);
     return status;
 }
 
-/* Every variable is a scalar: as many values as value references, or pythonfmu3 reads past its lists. */
-#define VALUES(direction, type, ctype)                                                                        \
+fmi3Status fmi3SetFMUState(fmi3Instance c, fmi3FMUState state) {
+    Instance *in = in_phase(c, STATE_PHASES, "fmi3SetFMUState");
+    Text why = {0};
+    if (!in) return fmi3Error;
+    if (!state_known(&in->contract, state)) {
+        text_add(&why, "the state is not one this instance issued and has not freed (another instance's, or a "
+                       "freed one)");
+        return refused(in, "fmi3SetFMUState", &why);
+    }
+    return seen(in, real.SetFMUState(in->inner, state), 0);
+}
+
+/* pythonfmu3 releases the state but leaves the pointer dangling: set to NULL here, as FMI 3.0 says */
+fmi3Status fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *state) {
+    Instance *in = usable(c, "fmi3FreeFMUState");
+    Text why = {0};
+    if (!in) return fmi3Error;
+    if (!state || !*state) return fmi3OK; /* FMI 3.0: a NULL state is ignored */
+    if (!state_known(&in->contract, *state)) {
+        text_add(&why, "the state is not one this instance issued, or it was freed already");
+        return refused(in, "fmi3FreeFMUState", &why);
+    }
+    fmi3Status status = seen(in, real.FreeFMUState(in->inner, state), 0);
+    if (status <= fmi3Warning) {
+        state_remove(&in->contract, *state);
+        *state = NULL;
+    }
+    return status;
+}
+
+/* Every variable is a scalar: as many values as value references, or pythonfmu3 reads past its lists;
+ * gets in any phase, sets where the variable may be set; every value reference declared, of the type. */
+#define VALUES(direction, type, kind, set, phases, ctype)                                                    \
     fmi3Status fmi3##direction##type(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, ctype values[],  \
                                      size_t nValues) {                                                        \
-        Instance *in = usable(c, "fmi3" #direction #type);                                                   \
+        Instance *in = in_phase(c, phases, "fmi3" #direction #type);                                         \
+        Text why = {0};                                                                                       \
         if (!in) return fmi3Error;                                                                            \
-        if (nValues != nvr) {                                                                                 \
-            say(in->logger, in->environment, fmi3Error, "fmi3" #direction #type " refused (%s): %zu values for " \
-                "%zu value references (every variable of this FMU is a scalar)", in->name, nValues, nvr);      \
-            return fmi3Error;                                                                                 \
-        }                                                                                                     \
-        return seen(in, real.direction##type(in->inner, vr, nvr, values, nValues));                          \
+        if (nValues != nvr)                                                                                   \
+            text_add(&why, "%zu values for %zu value references (every variable of this FMU is a scalar)",    \
+                     nValues, nvr);                                                                           \
+        else values_allowed(&in->contract, kind, set, vr, nvr, "fmi3" #direction #type, &why);              \
+        if (why.n || why.failed) return refused(in, "fmi3" #direction #type, &why);                          \
+        return seen(in, real.direction##type(in->inner, vr, nvr, values, nValues), 0);                       \
     }
 
-VALUES(Get, Float64, fmi3Float64)
-VALUES(Get, Int32, fmi3Int32)
-VALUES(Get, Boolean, fmi3Boolean)
-VALUES(Get, String, fmi3String)
-VALUES(Set, Float64, const fmi3Float64)
-VALUES(Set, Int32, const fmi3Int32)
-VALUES(Set, Boolean, const fmi3Boolean)
-VALUES(Set, String, const fmi3String)
+#define SETTABLE (INSTANTIATED | INITIALIZATION | STEPPING)
+VALUES(Get, Float64, KIND_REAL, 0, ANY_PHASE, fmi3Float64)
+VALUES(Get, Int32, KIND_INTEGER, 0, ANY_PHASE, fmi3Int32)
+VALUES(Get, Boolean, KIND_BOOLEAN, 0, ANY_PHASE, fmi3Boolean)
+VALUES(Get, String, KIND_STRING, 0, ANY_PHASE, fmi3String)
+VALUES(Set, Float64, KIND_REAL, 1, SETTABLE, const fmi3Float64)
+VALUES(Set, Int32, KIND_INTEGER, 1, SETTABLE, const fmi3Int32)
+VALUES(Set, Boolean, KIND_BOOLEAN, 1, SETTABLE, const fmi3Boolean)
+VALUES(Set, String, KIND_STRING, 1, SETTABLE, const fmi3String)
 
 fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 currentCommunicationPoint, fmi3Float64 communicationStepSize,
                       fmi3Boolean noSetFMUStatePriorToCurrentPoint, fmi3Boolean *eventHandlingNeeded,
                       fmi3Boolean *terminateSimulation, fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime) {
-    Instance *in = usable(c, "fmi3DoStep");
+    Instance *in = in_phase(c, STEPPING, "fmi3DoStep");
+    Text why = {0};
     if (!in) return fmi3Error;
     if (!eventHandlingNeeded || !terminateSimulation || !earlyReturn || !lastSuccessfulTime) {
-        say(in->logger, in->environment, fmi3Error, "fmi3DoStep refused (%s): an output argument is NULL", in->name);
-        return fmi3Error;
+        text_add(&why, "an output argument is NULL");
+        return refused(in, "fmi3DoStep", &why);
     }
     /* pythonfmu3 writes terminateSimulation only sometimes, the other two never */
     *eventHandlingNeeded = *terminateSimulation = *earlyReturn = fmi3False;
     *lastSuccessfulTime = currentCommunicationPoint;
     return seen(in, real.DoStep(in->inner, currentCommunicationPoint, communicationStepSize,
                                 noSetFMUStatePriorToCurrentPoint, eventHandlingNeeded, terminateSimulation, earlyReturn,
-                                lastSuccessfulTime));
+                                lastSuccessfulTime), 0);
 }
 
 /* ---- what the FMUs do not offer: fmi3Error with a message ---------------------------------------- */

@@ -12,9 +12,11 @@
  *      (b) the interpreter that built the FMU (resources/abs_cosim_python.txt), if it still exists;
  *      (c) python3 on PATH;
  *      (d) the usual libpython sonames (libpython3.14.so.1.0 ... libpython3.8.so.1.0).
- *    An interpreter candidate is asked (in a child process, at most PROBE_SECONDS) for its shared
- *    libpython and whether `import numpy` works; candidates without either are skipped, each with its
- *    reason. The chosen libpython is loaded with RTLD_GLOBAL and initialised with the candidate's
+ *    An interpreter candidate is asked (in a child process of its own process group, for at most
+ *    ABS_COSIM_PROBE_TIMEOUT seconds, default 60; on timeout the whole group is killed, so a wrapper
+ *    script that does not exec leaves nothing running) for its shared libpython and whether
+ *    `import numpy` works; candidates without either are skipped, and a failure names every candidate
+ *    tried with its reason. The chosen libpython is loaded with RTLD_GLOBAL and initialised with the candidate's
  *    interpreter as program name (so a venv's pyvenv.cfg and site-packages are honoured), without
  *    Python's signal handlers, in UTF-8 mode when the locale is C/POSIX (as the python executable
  *    does); the GIL is then released, which is the state the export library expects of a Python it
@@ -48,7 +50,7 @@
 #include <wchar.h>
 
 #define BUILD_PYTHON_FILE "abs_cosim_python.txt"
-#define PROBE_SECONDS 60
+#define PROBE_SECONDS 60.0 /* default of ABS_COSIM_PROBE_TIMEOUT */
 
 /* ---- messages ------------------------------------------------------------------------------------ */
 void text_add(Text *t, const char *fmt, ...) {
@@ -225,6 +227,7 @@ static const char QUERY[] =
     "print('executable=' + sys.executable)\n"
     "print('version=%d.%d' % sys.version_info[:2])\n"
     "print('libpython=' + lib())\n"
+    "print('managed=%d' % os.path.isfile(os.path.join(sysconfig.get_path('stdlib'), 'EXTERNALLY-MANAGED')))\n"
     "try:\n"
     "    import numpy\n"
     "    print('numpy=' + numpy.__version__)\n"
@@ -237,6 +240,7 @@ typedef struct {
     char libpython[PATH_MAX];
     char numpy[256];
     char numpy_error[512];
+    char managed[4];          /* "1": PEP 668, pip refuses to install into it */
 } Interpreter;
 
 static void take(const char *out, const char *key, char *dst, size_t size) {
@@ -254,8 +258,18 @@ static void take(const char *out, const char *key, char *dst, size_t size) {
     dst[0] = '\0';
 }
 
-/* The child of ask(): stdin and stderr /dev/null, stdout the pipe, cwd /, then exe -c QUERY. */
+/* How long a candidate may take to answer: ABS_COSIM_PROBE_TIMEOUT [s] if it is a number > 0. */
+static double probe_seconds(void) {
+    const char *text = getenv("ABS_COSIM_PROBE_TIMEOUT");
+    char *end = NULL;
+    double s = text ? strtod(text, &end) : 0.0;
+    return text && end != text && *end == '\0' && s > 0.0 && s < 1e6 ? s : PROBE_SECONDS;
+}
+
+/* The child of ask(): a process group of its own (the timeout kills all of it), stdin and stderr
+ * /dev/null, stdout the pipe, cwd /, then exe -c QUERY. */
 static void run_query(const char *exe, int fd[2]) {
+    setpgid(0, 0);
     int null = open("/dev/null", O_RDWR);
     if (null >= 0) {
         dup2(null, 0);
@@ -269,17 +283,17 @@ static void run_query(const char *exe, int fd[2]) {
     _exit(127);
 }
 
-/* Read the child's answer into out (at most size - 1 bytes) for at most PROBE_SECONDS; 0 on timeout. */
-static int read_answer(int fd, char *out, size_t size) {
+/* Read the child's answer into out (at most size - 1 bytes) for at most `limit` s; 0 on timeout. */
+static int read_answer(int fd, char *out, size_t size, double limit) {
     size_t n = 0;
     int answered = 1;
     struct timespec start, now;
     clock_gettime(CLOCK_MONOTONIC, &start);
     for (;;) {
         struct pollfd p = {fd, POLLIN, 0};
-        int r = poll(&p, 1, 1000);
+        int r = poll(&p, 1, 100);
         clock_gettime(CLOCK_MONOTONIC, &now);
-        if (now.tv_sec - start.tv_sec > PROBE_SECONDS) {
+        if ((double)(now.tv_sec - start.tv_sec) + 1e-9 * (double)(now.tv_nsec - start.tv_nsec) > limit) {
             answered = 0;
             break;
         }
@@ -309,11 +323,15 @@ static int ask(const char *exe, Interpreter *it, Text *why) {
         goto cleanup;
     }
     if (pid == 0) run_query(exe, fd);
+    setpgid(pid, pid); /* also here: whichever runs first, the group exists before a kill */
     close(fd[1]);
     fd[1] = -1;
-    if (!read_answer(fd[0], out, sizeof out)) {
+    double limit = probe_seconds();
+    if (!read_answer(fd[0], out, sizeof out, limit)) {
+        kill(-pid, SIGKILL); /* the group: a wrapper that did not exec leaves its children in it */
         kill(pid, SIGKILL);
-        text_add(why, "no answer within %d s", PROBE_SECONDS);
+        text_add(why, "no answer within %g s (ABS_COSIM_PROBE_TIMEOUT; the candidate and everything it started "
+                      "were stopped)", limit);
     }
     while (waitpid(pid, &status, 0) < 0 && errno == EINTR) {}
     take(out, "executable", it->executable, sizeof it->executable);
@@ -321,6 +339,7 @@ static int ask(const char *exe, Interpreter *it, Text *why) {
     take(out, "libpython", it->libpython, sizeof it->libpython);
     take(out, "numpy", it->numpy, sizeof it->numpy);
     take(out, "numpy_error", it->numpy_error, sizeof it->numpy_error);
+    take(out, "managed", it->managed, sizeof it->managed);
     ok = it->version[0] != '\0';
     if (!ok && !why->n)
         text_add(why, "did not run as Python (exit status %d)", WIFEXITED(status) ? WEXITSTATUS(status) : -1);
@@ -402,8 +421,9 @@ cleanup:
 }
 
 static const char CHECK_NUMPY[] =
-    "import sys\n"
+    "import os, sys, sysconfig\n"
     "result = 'executable=' + sys.executable + '\\nprefix=' + sys.prefix + '\\n'\n"
+    "result += 'managed=%d\\n' % os.path.isfile(os.path.join(sysconfig.get_path('stdlib'), 'EXTERNALLY-MANAGED'))\n"
     "try:\n"
     "    import numpy\n"
     "    result += 'numpy=' + numpy.__version__\n"
@@ -421,6 +441,20 @@ static int want_utf8_mode(void) {
         if (v && *v) return strcmp(v, "C") == 0 || strcmp(v, "POSIX") == 0;
     }
     return 1;
+}
+
+/* What to do when numpy is missing in the Python `exe`: pip, unless the Python is externally managed
+ * (PEP 668: Debian 12's /usr/bin/python3 refuses `pip install`), where the distribution's package or a
+ * venv named by ABS_COSIM_PYTHON is what works. */
+static void numpy_advice(Text *msg, const char *exe, int managed) {
+    if (managed)
+        text_add(msg, "; %s is externally managed (PEP 668), so pip refuses to install into it: install the "
+                      "distribution's numpy (Debian, Ubuntu: `apt install python3-numpy`), or make a venv with numpy "
+                      "(`python3 -m venv ~/abs-cosim-python && ~/abs-cosim-python/bin/pip install numpy`) and set "
+                      "ABS_COSIM_PYTHON=~/abs-cosim-python/bin/python", exe);
+    else
+        text_add(msg, ": install it with `%s -m pip install numpy`, or set ABS_COSIM_PYTHON to a Python 3 "
+                      "interpreter that has numpy", exe);
 }
 
 /* Python 3.14+ (PEP 741: no struct layouts). 1 = initialised; 0 = the reason in why. */
@@ -474,13 +508,14 @@ static int initialise_legacy(void *lib, const char *program, const char *label, 
 /* After the first start: numpy must import, else the failure is sticky (a Python cannot be
  * initialised twice). Releases the GIL. 1 = numpy is there. */
 static int check_numpy(void *lib, const char *label, Text *why) {
-    char numpy_error[512], executable[PATH_MAX], prefix[PATH_MAX];
+    char numpy_error[512], executable[PATH_MAX], prefix[PATH_MAX], managed[4];
     char *check = run_python(CHECK_NUMPY, NULL);
     void *(*save_thread)(void) = dlsym(lib, "PyEval_SaveThread");
     if (save_thread) save_thread(); /* release the GIL: the export library takes it per call */
     take(check ? check : "", "numpy_error", numpy_error, sizeof numpy_error);
     take(check ? check : "", "executable", executable, sizeof executable);
     take(check ? check : "", "prefix", prefix, sizeof prefix);
+    take(check ? check : "", "managed", managed, sizeof managed);
     int ok = check && !numpy_error[0];
     free(check);
     if (ok) return 1;
@@ -488,9 +523,9 @@ static int check_numpy(void *lib, const char *label, Text *why) {
     if (!executable[0] && prefix[0]) snprintf(executable, sizeof executable, "%.4000s/bin/python3", prefix);
     const char *exe = executable[0] ? executable : label;
     Text msg = {0};
-    text_add(&msg, "numpy is not importable in the Python %s (%s, loaded from %s): install it with `%s -m "
-                   "pip install numpy`, or set ABS_COSIM_PYTHON to a Python 3 interpreter that has numpy",
-             exe, numpy_error[0] ? numpy_error : "the check did not run", label, exe);
+    text_add(&msg, "numpy is not importable in the Python %s (%s, loaded from %s)", exe,
+             numpy_error[0] ? numpy_error : "the check did not run", label);
+    numpy_advice(&msg, exe, managed[0] == '1');
     text_add(why, "%s", text_str(&msg));
     sticky_failure = msg.failed ? strdup(text_str(&msg)) : msg.s;
     if (msg.failed) text_free(&msg);
@@ -532,10 +567,10 @@ static int try_interpreter(const char *exe, const char *origin, Text *tried, Tex
     }
     if (!it.numpy[0]) {
         text_add(tried, "\n  %s %s (Python %s): numpy not importable (%s)", origin, exe, it.version, it.numpy_error);
-        if (!no_numpy->n)
-            text_add(no_numpy, "numpy is not importable in the Python %s (%s): install it with `%s -m pip install "
-                               "numpy`, or set ABS_COSIM_PYTHON to a Python 3 interpreter that has numpy",
-                     exe, it.numpy_error, exe);
+        if (!no_numpy->n) {
+            text_add(no_numpy, "numpy is not importable in the Python %s (%s)", exe, it.numpy_error);
+            numpy_advice(no_numpy, exe, it.managed[0] == '1');
+        }
         goto cleanup;
     }
     if (!it.libpython[0]) {
@@ -611,7 +646,7 @@ static int try_named_python(const char *env, Text *why) {
     const char *base = strrchr(env, '/') ? strrchr(env, '/') + 1 : env;
     int ok = strncmp(base, "libpython", 9) == 0 ? try_libpython(env, "ABS_COSIM_PYTHON", &tried)
                                                 : try_interpreter(env, "ABS_COSIM_PYTHON", &tried, &no_numpy);
-    if (!ok && sticky_failure) text_add(why, "%s", sticky_failure);
+    if (!ok && sticky_failure) text_add(why, "%s (ABS_COSIM_PYTHON)", sticky_failure);
     else if (!ok && no_numpy.n) text_add(why, "%s (ABS_COSIM_PYTHON)", text_str(&no_numpy));
     else if (!ok)
         text_add(why, "no Python found: ABS_COSIM_PYTHON names no usable Python 3 with numpy; tried:%s",
@@ -666,7 +701,8 @@ static int find_python(const char *resources, Text *why) {
         snprintf(soname, sizeof soname, "libpython3.%d.so.1.0", minor);
         ok = try_libpython(soname, "soname", &tried);
     }
-    if (!ok && sticky_failure) text_add(why, "%s", sticky_failure);
+    /* every candidate, each with its reason (the last one's failure alone hides where the others went) */
+    if (!ok && sticky_failure) text_add(why, "%s; tried:%s", sticky_failure, text_str(&tried));
     else if (!ok && no_numpy.n) text_add(why, "%s; tried:%s", text_str(&no_numpy), text_str(&tried));
     else if (!ok)
         text_add(why, "no Python found: install Python 3 with numpy (and its shared libpython), or set "

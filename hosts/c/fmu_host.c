@@ -173,11 +173,14 @@ static void fail(const char *call, int status, double time) {
     if (alive && status == 4 && probe_after_fatal) {
         ValueReference vr = 0;
         double x = 0;
-        const char *fatal = status_name(fmu, 4);
+        char fatal[32];   /* status_name and call_name return static buffers */
+        snprintf(fatal, sizeof fatal, "%s", status_name(fmu, 4));
+        int got = fmu->get_real(&vr, 1, &x);   /* the FMU logs before the line below is written */
         fprintf(stderr, "fmu_host: after %s: %s -> ", fatal, call_name(fmu, "GetReal"));
-        fprintf(stderr, "%s\n", status_name(fmu, fmu->get_real(&vr, 1, &x)));
+        fprintf(stderr, "%s\n", status_name(fmu, got));
+        int stepped = fmu->do_step(time, 1e-3);
         fprintf(stderr, "fmu_host: after %s: %s -> ", fatal, call_name(fmu, "DoStep"));
-        fprintf(stderr, "%s\n", status_name(fmu, fmu->do_step(time, 1e-3)));
+        fprintf(stderr, "%s\n", status_name(fmu, stepped));
         fmu->free_instance();
         fprintf(stderr, "fmu_host: after %s: %s returned\n", fatal, call_name(fmu, "FreeInstance"));
     } else if (alive && status != 4) {

@@ -241,7 +241,11 @@ def test_a_python_without_numpy_is_named_with_the_command_that_fixes_it(host, un
     assert result.returncode == 3 and "fmi2Instantiate returned NULL" in result.stderr, result.stderr
     assert "[fmi2Error] [logStatusError] fmi2Instantiate failed: numpy is not importable in the Python " \
            f"{DEBIAN_PYTHON} (ModuleNotFoundError: No module named 'numpy')" in result.stderr, result.stderr
-    assert f"`{DEBIAN_PYTHON} -m pip install numpy`" in result.stderr
+    # Debian 12's Python is externally managed (PEP 668): `pip install numpy` fails there, so the advice is
+    # what works - the distribution's package, or a venv named by ABS_COSIM_PYTHON
+    assert f"{DEBIAN_PYTHON} is externally managed (PEP 668)" in result.stderr, result.stderr
+    assert "apt install python3-numpy" in result.stderr and "ABS_COSIM_PYTHON=" in result.stderr
+    assert "-m pip install numpy" not in result.stderr
 
 
 def test_no_python_found_lists_what_was_tried(host, unzipped, tmp_path):
@@ -251,6 +255,60 @@ def test_no_python_found_lists_what_was_tried(host, unzipped, tmp_path):
     assert result.returncode == 3, result.stderr
     assert "fmi2Instantiate failed: no Python found" in result.stderr
     assert f"ABS_COSIM_PYTHON {missing}: No such file or directory" in result.stderr
+
+
+def _without_the_build_interpreter(unzipped, tmp_path) -> Path:
+    """A copy of the unzipped plant whose recorded build interpreter no longer exists (an FMU taken to
+    another machine), so that the loader goes on to python3 on PATH and the sonames."""
+    folder = tmp_path / "AbsRig"
+    shutil.copytree(unzipped["AbsRig"], folder)
+    (folder / "resources" / "abs_cosim_python.txt").write_text(str(tmp_path / "gone" / "python3") + "\n")
+    return folder
+
+
+def test_a_python3_wrapper_that_hangs_is_stopped_with_everything_it_started(host, unzipped, tmp_path):
+    """A `python3` on PATH that does not exec (a shell script running a child and waiting): at the probe
+    timeout the loader kills the candidate's whole process group - the script and its child - and goes on
+    to the next candidate; the message names every candidate tried and why it was rejected. Before, only
+    the script was killed (its child ran on) and the message named only the last candidate."""
+    marker = f"{os.getpid()}.{abs(hash(str(tmp_path))) % 10**6}"          # a unique sleep length
+    bindir = tmp_path / "bin"
+    bindir.mkdir()
+    wrapper = bindir / "python3"
+    wrapper.write_text(f"#!/bin/sh\nsleep 6{marker}\nexit 0\n")    # not `exec`: sleep is a child of sh
+    wrapper.chmod(0o755)
+    folder = _without_the_build_interpreter(unzipped, tmp_path)
+    env = dict(CLEAN, PATH=f"{bindir}:/usr/bin:/bin", ABS_COSIM_PROBE_TIMEOUT="2")
+    try:
+        result = run_host(host, folder, None, "--stop", "0.01", env=env)
+        left = subprocess.run(["pgrep", "-f", f"sleep 6{marker}"], capture_output=True, text=True).stdout.split()
+    finally:
+        for pid in subprocess.run(["pgrep", "-f", f"sleep 6{marker}"], capture_output=True, text=True).stdout.split():
+            os.kill(int(pid), 9)         # only what this test started, if the loader left it running
+    assert left == [], f"the wrapper's child still runs after the probe timeout: {left}"
+    text = result.stderr
+    assert f"python3 on PATH: {wrapper}: no answer within 2 s" in text, text
+    assert f"the interpreter that built the FMU {tmp_path / 'gone' / 'python3'}: No such file or directory" in text, text
+    assert "soname libpython3." in text, text        # the next candidates, after the wrapper
+    if result.returncode == 0:       # a soname with numpy took over: the run went on
+        assert "car at rest" in text or "stop time" in text
+    else:
+        assert "fmi2Instantiate failed:" in text and "; tried:" in text, text
+
+
+def test_a_python_without_numpy_found_on_path_is_named_with_every_other_candidate(host, unzipped, tmp_path):
+    """The loader tries the recorded interpreter (gone), python3 on PATH (Debian's, no numpy) and stops
+    there (numpy is checked before the sonames): the message has the numpy advice and every candidate."""
+    if not DEBIAN_PYTHON.exists() or subprocess.run([str(DEBIAN_PYTHON), "-c", "import numpy"],
+                                                    capture_output=True).returncode == 0:
+        pytest.skip(f"needs {DEBIAN_PYTHON} without numpy")
+    folder = _without_the_build_interpreter(unzipped, tmp_path)
+    result = run_host(host, folder, None, "--stop", "0.01")
+    assert result.returncode == 3, result.stderr
+    text = result.stderr
+    assert f"numpy is not importable in the Python {DEBIAN_PYTHON}" in text and "; tried:" in text, text
+    assert f"the interpreter that built the FMU {tmp_path / 'gone' / 'python3'}: No such file or directory" in text
+    assert f"python3 on PATH: {DEBIAN_PYTHON} (Python 3." in text and "numpy not importable" in text, text
 
 
 def test_abs_cosim_python_may_name_a_libpython(host, unzipped):

@@ -52,11 +52,13 @@ def _valgrind(fmu: Path, tmp_path: Path) -> str:
 
 
 def test_pythonfmus_exit_time_use_after_free_is_gone_with_the_loader(fmus, tmp_path):
-    import pythonfmu
+    from importlib.metadata import distribution
 
     name = "GraySmcController"
     bare = tmp_path / f"{name}.fmu"
-    library = next((Path(pythonfmu.__file__).parent / "resources" / "binaries" / "linux64").glob("*.so"))
+    # the installed package's binary (``import pythonfmu`` may give the copy an FMU loaded in this process
+    # bundles, which has no binaries)
+    library = next(Path(distribution("pythonfmu").locate_file("pythonfmu/resources/binaries/linux64")).glob("*.so"))
     with zipfile.ZipFile(fmus[name]) as src, zipfile.ZipFile(bare, "w") as dst:
         for info in src.infolist():
             data = src.read(info)

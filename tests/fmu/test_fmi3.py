@@ -234,6 +234,6 @@ def test_the_fmi3_build_is_up_to_date_after_a_build_and_the_scripts_differ_by_ve
     assert path == fmus3["AbsRig"] and not built
     two, three = recipes(2)["AbsRig"], recipes(3)["AbsRig"]
     assert "class AbsRig(fmi.Face, model.AbsRig, fmi.Fmi3Slave):" in three.script()
-    assert "class AbsRig(fmi.Face, model.AbsRig, fmi.Fmi2Slave):" in two.script()
+    assert 'AbsRig = fmi.script_class("AbsRig_fmi2", model.AbsRig)' in two.script()   # made once (pythonfmu)
     root = ET.fromstring(zipfile.ZipFile(fmus3["AbsRig"]).read("modelDescription.xml"))
     assert root.get("fmiVersion") == "3.0" and root.find("CoSimulation").get("modelIdentifier") == "AbsRig"
