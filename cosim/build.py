@@ -73,13 +73,16 @@ class Face:
         return f"{model}_fmi{self.fmi}"
 
 
+#: The loader's files shared by both FMI versions: finding and starting Python, the call contract.
+LOADER_SHARED = ("interpreter.h", "interpreter.c", "probe.h", "probe.c", "resources.c", "text.c", "contract.h",
+                 "contract.c")
 #: The two FMI versions. pythonfmu3 also packs its C++ sources as ``sources/``: they are the export
 #: library's, not the FMU's (whose Linux binary is the loader), so they are left out.
 FACES: dict[int, Face] = {
     2: Face(2, "pythonfmu", "abs_cosim_fmi2.py", "Fmi2Slave", "linux64", "win64", "pythonfmu_export.so",
-            ("interpreter.h", "interpreter.c", "contract.h", "contract.c", "fmi2.c")),
+            LOADER_SHARED + ("fmi2.c",)),
     3: Face(3, "pythonfmu3", "abs_cosim_fmi3.py", "Fmi3Slave", "x86_64-linux", "x86_64-windows",
-            "pythonfmu3_export.so", ("interpreter.h", "interpreter.c", "contract.h", "contract.c", "fmi3.c"),
+            "pythonfmu3_export.so", LOADER_SHARED + ("fmi3.c",),
             drop=("sources/",)),
 }
 #: The loader's files of FMI 2.0 (kept for the fingerprint tests).

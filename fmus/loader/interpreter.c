@@ -29,6 +29,7 @@
  */
 #define _GNU_SOURCE
 #include "interpreter.h"
+#include "probe.h"
 
 #include <dlfcn.h>
 #include <errno.h>
@@ -50,304 +51,6 @@
 #include <wchar.h>
 
 #define BUILD_PYTHON_FILE "abs_cosim_python.txt"
-#define PROBE_SECONDS 60.0 /* default of ABS_COSIM_PROBE_TIMEOUT */
-
-/* ---- messages ------------------------------------------------------------------------------------ */
-void text_add(Text *t, const char *fmt, ...) {
-    va_list args, again;
-    va_start(args, fmt);
-    va_copy(again, args);
-    int k = vsnprintf(NULL, 0, fmt, args);
-    if (k < 0) goto cleanup;
-    if (t->n + (size_t)k + 1 > t->cap) {
-        size_t cap = (t->n + (size_t)k + 1) * 2;
-        char *s = realloc(t->s, cap);
-        if (!s) {
-            t->failed = 1;
-            goto cleanup;
-        }
-        t->s = s;
-        t->cap = cap;
-    }
-    vsnprintf(t->s + t->n, (size_t)k + 1, fmt, again);
-    t->n += (size_t)k;
-cleanup:
-    va_end(again);
-    va_end(args);
-}
-
-const char *text_str(const Text *t) {
-    if (t->failed) return "(out of memory while composing this message; it is incomplete)";
-    return t->s ? t->s : "";
-}
-
-void text_free(Text *t) {
-    free(t->s);
-    t->s = NULL;
-    t->n = t->cap = 0;
-}
-
-/* ---- the folder of this library ----------------------------------------------------------------- */
-static char loader_dir[PATH_MAX];
-
-__attribute__((constructor)) static void remember_location(void) {
-    Dl_info info;
-    char resolved[PATH_MAX];
-    if (dladdr((void *)&remember_location, &info) && info.dli_fname && realpath(info.dli_fname, resolved)) {
-        char *slash = strrchr(resolved, '/');
-        if (slash) *slash = '\0';
-        snprintf(loader_dir, sizeof loader_dir, "%s", resolved);
-    }
-}
-
-static int is_file(const char *path) {
-    struct stat st;
-    return stat(path, &st) == 0 && S_ISREG(st.st_mode);
-}
-
-/* ---- resource URIs -------------------------------------------------------------------------------- */
-static int hex(int c) {
-    if (c >= '0' && c <= '9') return c - '0';
-    if (c >= 'a' && c <= 'f') return c - 'a' + 10;
-    if (c >= 'A' && c <= 'F') return c - 'A' + 10;
-    return -1;
-}
-
-static int valid_utf8(const unsigned char *s) {
-    while (*s) {
-        int n = *s < 0x80 ? 0 : (*s >> 5) == 0x6 ? 1 : (*s >> 4) == 0xE ? 2 : (*s >> 3) == 0x1E ? 3 : -1;
-        if (n < 0) return 0;
-        s++;
-        for (int i = 0; i < n; i++, s++)
-            if ((*s & 0xC0) != 0x80) return 0;
-    }
-    return 1;
-}
-
-/* Where the path of a URI starts (p), and whether it is percent-encoded; NULL with the reason. */
-static const char *uri_path(const char *uri, int *decode, Text *why) {
-    *decode = 1;
-    if (uri[0] == '/') {
-        *decode = 0;
-        return uri;
-    }
-    if (strncasecmp(uri, "file:", 5) != 0) {
-        text_add(why, "resource location '%s' is not a file URI (file:///path)", uri);
-        return NULL;
-    }
-    const char *p = uri + 5;
-    if (p[0] != '/') {
-        text_add(why, "resource location '%s' is not an absolute file URI", uri);
-        return NULL;
-    }
-    if (p[1] != '/') return p;
-    const char *host = p + 2, *end = strchr(host, '/');
-    if (!end) {
-        text_add(why, "resource location '%s' has no path", uri);
-        return NULL;
-    }
-    size_t len = (size_t)(end - host);
-    if (len && !(len == 9 && strncasecmp(host, "localhost", 9) == 0)) {
-        text_add(why, "resource location '%s' names the host '%.*s': only local files (file:///path, "
-                      "file://localhost/path or file:/path) can be read", uri, (int)len, host);
-        return NULL;
-    }
-    return end;
-}
-
-/* The decoded path of a resource URI (malloc'd), or NULL with the reason. */
-static char *decoded_path(const char *uri, Text *why) {
-    int decode;
-    const char *p = uri_path(uri, &decode, why);
-    char *out = NULL, *result = NULL;
-    if (!p) goto cleanup;
-    out = malloc(strlen(p) + 1);
-    if (!out) {
-        text_add(why, "out of memory decoding the resource location");
-        goto cleanup;
-    }
-    char *q = out;
-    for (; *p; p++) {
-        char c = *p;
-        if (decode && c == '%') {
-            int hi = hex((unsigned char)p[1]), lo = hi < 0 ? -1 : hex((unsigned char)p[2]);
-            if (hi < 0 || lo < 0 || (hi == 0 && lo == 0)) {
-                text_add(why, "resource location '%s' has an invalid percent escape", uri);
-                goto cleanup;
-            }
-            c = (char)(hi * 16 + lo);
-            p += 2;
-        }
-        if (c == '/' && q > out && q[-1] == '/') continue; /* "//" -> "/" (pythonfmu looks for "file://") */
-        *q++ = c;
-    }
-    *q = '\0';
-    if (!valid_utf8((const unsigned char *)out)) {
-        text_add(why, "resource location '%s' is not UTF-8 once decoded: pythonfmu passes it to Python as UTF-8",
-                 uri);
-        goto cleanup;
-    }
-    if (strstr(out, "%20")) {
-        text_add(why, "resource folder '%s' contains the text \"%%20\", which pythonfmu always turns into "
-                      "a space: unpack the FMU elsewhere", out);
-        goto cleanup;
-    }
-    result = out;
-    out = NULL;
-cleanup:
-    free(out);
-    return result;
-}
-
-char *resource_folder(const char *uri, Text *why) {
-    if (uri && *uri) return decoded_path(uri, why);
-    if (!loader_dir[0]) {
-        text_add(why, "no resource location given");
-        return NULL;
-    }
-    char path[PATH_MAX + 32], resolved[PATH_MAX];
-    snprintf(path, sizeof path, "%s/../../resources", loader_dir);
-    char *folder = strdup(realpath(path, resolved) ? resolved : path);
-    if (!folder) text_add(why, "out of memory copying the resource folder");
-    return folder;
-}
-
-/* ---- asking an interpreter about itself ---------------------------------------------------------- */
-static const char QUERY[] =
-    "import os, sys, sysconfig\n"
-    "def lib():\n"
-    "    d = sysconfig.get_config_var('LIBDIR') or ''\n"
-    "    m = sysconfig.get_config_var('MULTIARCH') or ''\n"
-    "    for n in (sysconfig.get_config_var('INSTSONAME'), sysconfig.get_config_var('LDLIBRARY')):\n"
-    "        if n and '.so' in n:\n"
-    "            for f in (d, os.path.join(d, m)):\n"
-    "                if os.path.isfile(os.path.join(f, n)):\n"
-    "                    return os.path.join(f, n)\n"
-    "    return ''\n"
-    "print('executable=' + sys.executable)\n"
-    "print('version=%d.%d' % sys.version_info[:2])\n"
-    "print('libpython=' + lib())\n"
-    "print('managed=%d' % os.path.isfile(os.path.join(sysconfig.get_path('stdlib'), 'EXTERNALLY-MANAGED')))\n"
-    "try:\n"
-    "    import numpy\n"
-    "    print('numpy=' + numpy.__version__)\n"
-    "except BaseException as e:\n"
-    "    print('numpy_error=' + (type(e).__name__ + ': ' + str(e)).replace(chr(10), ' '))\n";
-
-typedef struct {
-    char executable[PATH_MAX];
-    char version[16];
-    char libpython[PATH_MAX];
-    char numpy[256];
-    char numpy_error[512];
-    char managed[4];          /* "1": PEP 668, pip refuses to install into it */
-} Interpreter;
-
-static void take(const char *out, const char *key, char *dst, size_t size) {
-    size_t k = strlen(key);
-    for (const char *line = out; line && *line; line = strchr(line, '\n') ? strchr(line, '\n') + 1 : NULL) {
-        if (strncmp(line, key, k) == 0 && line[k] == '=') {
-            const char *v = line + k + 1, *e = strchr(v, '\n');
-            size_t n = e ? (size_t)(e - v) : strlen(v);
-            if (n >= size) n = size - 1;
-            memcpy(dst, v, n);
-            dst[n] = '\0';
-            return;
-        }
-    }
-    dst[0] = '\0';
-}
-
-/* How long a candidate may take to answer: ABS_COSIM_PROBE_TIMEOUT [s] if it is a number > 0. */
-static double probe_seconds(void) {
-    const char *text = getenv("ABS_COSIM_PROBE_TIMEOUT");
-    char *end = NULL;
-    double s = text ? strtod(text, &end) : 0.0;
-    return text && end != text && *end == '\0' && s > 0.0 && s < 1e6 ? s : PROBE_SECONDS;
-}
-
-/* The child of ask(): a process group of its own (the timeout kills all of it), stdin and stderr
- * /dev/null, stdout the pipe, cwd /, then exe -c QUERY. */
-static void run_query(const char *exe, int fd[2]) {
-    setpgid(0, 0);
-    int null = open("/dev/null", O_RDWR);
-    if (null >= 0) {
-        dup2(null, 0);
-        dup2(null, 2);
-    }
-    dup2(fd[1], 1);
-    close(fd[0]);
-    if (chdir("/") != 0) _exit(126);
-    char *const argv[] = {(char *)exe, "-c", (char *)QUERY, NULL};
-    execv(exe, argv);
-    _exit(127);
-}
-
-/* Read the child's answer into out (at most size - 1 bytes) for at most `limit` s; 0 on timeout. */
-static int read_answer(int fd, char *out, size_t size, double limit) {
-    size_t n = 0;
-    int answered = 1;
-    struct timespec start, now;
-    clock_gettime(CLOCK_MONOTONIC, &start);
-    for (;;) {
-        struct pollfd p = {fd, POLLIN, 0};
-        int r = poll(&p, 1, 100);
-        clock_gettime(CLOCK_MONOTONIC, &now);
-        if ((double)(now.tv_sec - start.tv_sec) + 1e-9 * (double)(now.tv_nsec - start.tv_nsec) > limit) {
-            answered = 0;
-            break;
-        }
-        if (r <= 0) continue;
-        ssize_t k = read(fd, out + n, size - 1 - n);
-        if (k < 0 && errno == EINTR) continue;
-        if (k <= 0) break;
-        n += (size_t)k;
-        if (n == size - 1) break;
-    }
-    out[n] = '\0';
-    return answered;
-}
-
-/* Run `exe -c QUERY` and parse its answer into it. 1 when it answered as a Python. */
-static int ask(const char *exe, Interpreter *it, Text *why) {
-    int fd[2] = {-1, -1}, status = 0, ok = 0;
-    char out[8192];
-    pid_t pid = -1;
-    if (pipe(fd) != 0) {
-        text_add(why, "cannot start it (pipe: %s)", strerror(errno));
-        goto cleanup;
-    }
-    pid = fork();
-    if (pid < 0) {
-        text_add(why, "cannot start it (%s)", strerror(errno));
-        goto cleanup;
-    }
-    if (pid == 0) run_query(exe, fd);
-    setpgid(pid, pid); /* also here: whichever runs first, the group exists before a kill */
-    close(fd[1]);
-    fd[1] = -1;
-    double limit = probe_seconds();
-    if (!read_answer(fd[0], out, sizeof out, limit)) {
-        kill(-pid, SIGKILL); /* the group: a wrapper that did not exec leaves its children in it */
-        kill(pid, SIGKILL);
-        text_add(why, "no answer within %g s (ABS_COSIM_PROBE_TIMEOUT; the candidate and everything it started "
-                      "were stopped)", limit);
-    }
-    while (waitpid(pid, &status, 0) < 0 && errno == EINTR) {}
-    take(out, "executable", it->executable, sizeof it->executable);
-    take(out, "version", it->version, sizeof it->version);
-    take(out, "libpython", it->libpython, sizeof it->libpython);
-    take(out, "numpy", it->numpy, sizeof it->numpy);
-    take(out, "numpy_error", it->numpy_error, sizeof it->numpy_error);
-    take(out, "managed", it->managed, sizeof it->managed);
-    ok = it->version[0] != '\0';
-    if (!ok && !why->n)
-        text_add(why, "did not run as Python (exit status %d)", WIFEXITED(status) ? WEXITSTATUS(status) : -1);
-cleanup:
-    if (fd[0] >= 0) close(fd[0]);
-    if (fd[1] >= 0) close(fd[1]);
-    return ok;
-}
 
 /* ---- the Python C API, looked up at run time (no Python headers, any Python 3.8+) -------------- */
 typedef void PyObject;
@@ -512,10 +215,10 @@ static int check_numpy(void *lib, const char *label, Text *why) {
     char *check = run_python(CHECK_NUMPY, NULL);
     void *(*save_thread)(void) = dlsym(lib, "PyEval_SaveThread");
     if (save_thread) save_thread(); /* release the GIL: the export library takes it per call */
-    take(check ? check : "", "numpy_error", numpy_error, sizeof numpy_error);
-    take(check ? check : "", "executable", executable, sizeof executable);
-    take(check ? check : "", "prefix", prefix, sizeof prefix);
-    take(check ? check : "", "managed", managed, sizeof managed);
+    answer_value(check ? check : "", "numpy_error", numpy_error, sizeof numpy_error);
+    answer_value(check ? check : "", "executable", executable, sizeof executable);
+    answer_value(check ? check : "", "prefix", prefix, sizeof prefix);
+    answer_value(check ? check : "", "managed", managed, sizeof managed);
     int ok = check && !numpy_error[0];
     free(check);
     if (ok) return 1;
@@ -735,12 +438,17 @@ static void reset_export_state(void) {
  * so it runs before the C++ runtime destroys the export library's state. */
 static void hold_until_exit(void *lib) {
     *(void **)&finalize_export = dlsym(lib, "finalizePythonInterpreter");
-    if (loader_dir[0]) {
+    if (loader_folder()[0]) {
         Dl_info info;
         if (dladdr((void *)&reset_export_state, &info) && info.dli_fname)
             dlopen(info.dli_fname, RTLD_NOW | RTLD_NOLOAD | RTLD_NODELETE);
     }
     if (finalize_export) atexit(reset_export_state);
+}
+
+static int is_file(const char *path) {
+    struct stat st;
+    return stat(path, &st) == 0 && S_ISREG(st.st_mode);
 }
 
 static int load_export_library(const char *resources, const char *platform_dir, const char *file,
@@ -752,8 +460,8 @@ static int load_export_library(const char *resources, const char *platform_dir, 
     }
     if (!ensure_python(resources, why)) return 0;
     char path[2 * PATH_MAX];
-    snprintf(path, sizeof path, "%s/%s", loader_dir, file);
-    if (!loader_dir[0] || !is_file(path))
+    snprintf(path, sizeof path, "%s/%s", loader_folder(), file);
+    if (!loader_folder()[0] || !is_file(path))
         snprintf(path, sizeof path, "%.*s/../binaries/%s/%s", PATH_MAX, resources, platform_dir, file);
     void *lib = dlopen(path, RTLD_NOW | RTLD_LOCAL | RTLD_NODELETE);
     if (!lib) {

@@ -34,6 +34,9 @@ char *resource_folder(const char *uri, Text *why);
 int export_library(const char *resources, const char *platform_dir, const char *file,
                    int (*bind)(void *lib, Text *why), Text *why);
 
+/* The folder of this library ("" when unknown). */
+const char *loader_folder(void);
+
 /* The traceback of importing the FMU's script again (malloc'd), or NULL when the import works. */
 char *script_traceback(const char *resources);
 

@@ -242,8 +242,13 @@ static long read_table(const char *path, char names[][128], int *n_names, double
     long rows = 0, cap = 1024;
     int width = *n_names + 1;
     double *v = malloc(sizeof(double) * (size_t)(cap * width));
-    while ((line = strtok_r(NULL, "\r\n", &save)) != NULL) {
-        if (rows == cap) v = realloc(v, sizeof(double) * (size_t)((cap *= 2) * width));
+    while (v && (line = strtok_r(NULL, "\r\n", &save)) != NULL) {
+        if (rows == cap) {
+            double *grown = realloc(v, sizeof(double) * (size_t)((cap *= 2) * width));
+            if (!grown) free(v);
+            v = grown;
+            if (!v) break;
+        }
         char *p = line;
         for (int j = 0; j < width; j++) {
             char *end;
@@ -256,6 +261,10 @@ static long read_table(const char *path, char names[][128], int *n_names, double
         }
         rows++;
     }
+    if (!v) {
+        fprintf(stderr, "fmu_host: %s: out of memory\n", path);
+        exit(1);
+    }
     if (rows == 0) {
         fprintf(stderr, "fmu_host: %s has no rows\n", path);
         exit(1);
@@ -265,13 +274,27 @@ static long read_table(const char *path, char names[][128], int *n_names, double
     return rows;
 }
 
-int main(int argc, char **argv) {
-    if (argc < 2) usage();
-    const char *dir = argv[1];
-    double step = 1e-3, stop = 3.0, t_switch = 0.1, tb0 = 0.0, tb1 = 5.0;
+/* ---- the run ------------------------------------------------------------------------------------- */
+typedef struct {
+    const char *dir, *inputs_csv, *outputs_list, *instance_name, *resource_uri;
     const char *params[MAX_PARAMS];
-    const char *inputs_csv = NULL, *outputs_list = NULL, *instance_name = NULL, *resource_uri = NULL;
-    int n_params = 0;
+    int n_params, table_mode;
+    double step, stop, t_switch, tb0, tb1;
+} Options;
+
+typedef struct {
+    char root[PATH_MAX], guid[128], model[128];
+    char *xml;
+    char in_names[MAX_IO][128], out_names[MAX_IO][128];
+    int n_in, n_out, n_real, n_int, n_bool;
+    Variable out_vars[MAX_IO], in_vars[MAX_IO], pvars[MAX_PARAMS];
+    ValueReference in_vr[MAX_IO], real_vr[MAX_IO], int_vr[MAX_IO], bool_vr[MAX_IO], stopped_vr;
+    double *table;
+    long rows;
+} Model;
+
+static void parse_options(int argc, char **argv, Options *o) {
+    *o = (Options){.dir = argv[1], .step = 1e-3, .stop = 3.0, .t_switch = 0.1, .tb0 = 0.0, .tb1 = 5.0};
     for (int i = 2; i < argc; i++) {
         const char *a = argv[i];
         if (strcmp(a, "--probe-after-fatal") == 0) {
@@ -281,131 +304,135 @@ int main(int argc, char **argv) {
         if (i + 1 >= argc) usage();
         const char *value = argv[++i];
         if (strcmp(a, "--set") == 0) {
-            if (n_params == MAX_PARAMS || !strchr(value, '=')) usage();
-            params[n_params++] = value;
-        } else if (strcmp(a, "--step") == 0) step = number(value, "step");
-        else if (strcmp(a, "--stop") == 0) stop = number(value, "stop");
-        else if (strcmp(a, "--switch") == 0) t_switch = number(value, "switch");
-        else if (strcmp(a, "--torque-before") == 0) tb0 = number(value, "torque-before");
-        else if (strcmp(a, "--torque-after") == 0) tb1 = number(value, "torque-after");
-        else if (strcmp(a, "--inputs") == 0) inputs_csv = value;
-        else if (strcmp(a, "--outputs") == 0) outputs_list = value;
-        else if (strcmp(a, "--instance") == 0) instance_name = value;
-        else if (strcmp(a, "--resource-uri") == 0) resource_uri = value;
+            if (o->n_params == MAX_PARAMS || !strchr(value, '=')) usage();
+            o->params[o->n_params++] = value;
+        } else if (strcmp(a, "--step") == 0) o->step = number(value, "step");
+        else if (strcmp(a, "--stop") == 0) o->stop = number(value, "stop");
+        else if (strcmp(a, "--switch") == 0) o->t_switch = number(value, "switch");
+        else if (strcmp(a, "--torque-before") == 0) o->tb0 = number(value, "torque-before");
+        else if (strcmp(a, "--torque-after") == 0) o->tb1 = number(value, "torque-after");
+        else if (strcmp(a, "--inputs") == 0) o->inputs_csv = value;
+        else if (strcmp(a, "--outputs") == 0) o->outputs_list = value;
+        else if (strcmp(a, "--instance") == 0) o->instance_name = value;
+        else if (strcmp(a, "--resource-uri") == 0) o->resource_uri = value;
         else usage();
     }
-    if (!(step > 0) || !(stop > 0)) {
+    if (!(o->step > 0) || !(o->stop > 0)) {
         fprintf(stderr, "fmu_host: step and stop must be > 0\n");
-        return 1;
+        exit(1);
     }
-    if (!inputs_csv != !outputs_list) {
+    if (!o->inputs_csv != !o->outputs_list) {
         fprintf(stderr, "fmu_host: --inputs and --outputs go together\n");
-        return 1;
+        exit(1);
     }
-    int table_mode = inputs_csv != NULL;
-    if (!instance_name) instance_name = table_mode ? "fmu" : "plant";
+    o->table_mode = o->inputs_csv != NULL;
+    if (!o->instance_name) o->instance_name = o->table_mode ? "fmu" : "plant";
+}
 
-    /* the model description: GUID, model identifier, value references */
-    char root[PATH_MAX], path[PATH_MAX + 256];
-    if (!realpath(dir, root)) {
-        fprintf(stderr, "fmu_host: %s: no such directory\n", dir);
+/* The model description: FMI version (the backend), token, model identifier. 0, or the exit code. */
+static int read_model(const Options *o, Model *m) {
+    char path[PATH_MAX + 256], version[16];
+    if (!realpath(o->dir, m->root)) {
+        fprintf(stderr, "fmu_host: %s: no such directory\n", o->dir);
         return 2;
     }
-    snprintf(path, sizeof path, "%s/modelDescription.xml", root);
-    char *xml = read_file(path);
-    if (!xml) {
+    snprintf(path, sizeof path, "%s/modelDescription.xml", m->root);
+    if (!(m->xml = read_file(path))) {
         fprintf(stderr, "fmu_host: cannot read %s\n", path);
         return 2;
     }
-    char guid[128], model[128], version[16];
-    const char *md = strstr(xml, "<fmiModelDescription");
-    const char *cs = strstr(xml, "<CoSimulation");
+    const char *md = strstr(m->xml, "<fmiModelDescription"), *cs = strstr(m->xml, "<CoSimulation");
     if (!md || !tag_attr(md, "fmiVersion", version, sizeof version) || (version[0] != '2' && version[0] != '3')) {
         fprintf(stderr, "fmu_host: %s: not an FMI 2.0 or 3.0 model description\n", path);
         return 2;
     }
     fmu = version[0] == '3' ? &FMI3_BACKEND : &FMI2_BACKEND;
-    if (!tag_attr(md, version[0] == '3' ? "instantiationToken" : "guid", guid, sizeof guid) || !cs ||
-        !tag_attr(cs, "modelIdentifier", model, sizeof model)) {
+    if (!tag_attr(md, version[0] == '3' ? "instantiationToken" : "guid", m->guid, sizeof m->guid) || !cs ||
+        !tag_attr(cs, "modelIdentifier", m->model, sizeof m->model)) {
         fprintf(stderr, "fmu_host: %s: no guid or no CoSimulation modelIdentifier\n", path);
         return 2;
     }
-    /* profile mode: the plant's outputs and its torque input; table mode: the CSV's inputs and the
-     * listed outputs */
-    const char *plant_out[] = {"omega1", "omega2", "vehicle_speed", "slip", "distance"};
-    char in_names[MAX_IO][128], out_names[MAX_IO][128];
-    int n_in = 0, n_out = 0;
-    double *table = NULL;
-    long rows = 0;
-    if (table_mode) {
-        rows = read_table(inputs_csv, in_names, &n_in, &table);
+    return 0;
+}
+
+/* The variables of the run: profile mode, the plant's outputs and its torque input; table mode, the
+ * CSV's inputs and the listed outputs; and the parameters to set. 0, or the exit code. */
+static int find_variables(const Options *o, Model *m) {
+    static const char *plant_out[] = {"omega1", "omega2", "vehicle_speed", "slip", "distance"};
+    Variable v;
+    if (o->table_mode) {
+        m->rows = read_table(o->inputs_csv, m->in_names, &m->n_in, &m->table);
         char list[4096];
-        snprintf(list, sizeof list, "%s", outputs_list);
+        snprintf(list, sizeof list, "%s", o->outputs_list);
         for (char *save = NULL, *p = strtok_r(list, ",", &save); p; p = strtok_r(NULL, ",", &save)) {
-            if (n_out == MAX_IO) usage();
-            snprintf(out_names[n_out++], 128, "%s", p);
+            if (m->n_out == MAX_IO) usage();
+            snprintf(m->out_names[m->n_out++], 128, "%s", p);
         }
     } else {
-        for (int i = 0; i < 5; i++) snprintf(out_names[n_out++], 128, "%s", plant_out[i]);
-        snprintf(in_names[n_in++], 128, "%s", "brake_torque");
+        for (int i = 0; i < 5; i++) snprintf(m->out_names[m->n_out++], 128, "%s", plant_out[i]);
+        snprintf(m->in_names[m->n_in++], 128, "%s", "brake_torque");
     }
-    Variable out_vars[MAX_IO], in_vars[MAX_IO], v;
-    ValueReference in_vr[MAX_IO], out_real_vr[MAX_IO], out_int_vr[MAX_IO], out_bool_vr[MAX_IO], stopped_vr = 0;
-    int n_real = 0, n_int = 0, n_bool = 0;
-    for (int i = 0; i < n_out; i++) {
-        if (!find_variable(xml, out_names[i], &out_vars[i]) || strcmp(out_vars[i].type, "String") == 0 ||
-            (!table_mode && strcmp(out_vars[i].type, "Real") != 0)) {
-            fprintf(stderr, "fmu_host: the FMU has no %s variable %s\n", table_mode ? "Real, Integer or Boolean" : "Real",
-                    out_names[i]);
+    for (int i = 0; i < m->n_out; i++) {
+        Variable *out = &m->out_vars[i];
+        if (!find_variable(m->xml, m->out_names[i], out) || strcmp(out->type, "String") == 0 ||
+            (!o->table_mode && strcmp(out->type, "Real") != 0)) {
+            fprintf(stderr, "fmu_host: the FMU has no %s variable %s\n",
+                    o->table_mode ? "Real, Integer or Boolean" : "Real", m->out_names[i]);
             return 2;
         }
-        const char *t = out_vars[i].type;
-        if (strcmp(t, "Real") == 0) out_real_vr[n_real++] = out_vars[i].vr;
-        else if (strcmp(t, "Boolean") == 0) out_bool_vr[n_bool++] = out_vars[i].vr;
-        else out_int_vr[n_int++] = out_vars[i].vr;
+        if (strcmp(out->type, "Real") == 0) m->real_vr[m->n_real++] = out->vr;
+        else if (strcmp(out->type, "Boolean") == 0) m->bool_vr[m->n_bool++] = out->vr;
+        else m->int_vr[m->n_int++] = out->vr;
     }
-    for (int i = 0; i < n_in; i++) {
-        if (!find_variable(xml, in_names[i], &in_vars[i]) || strcmp(in_vars[i].type, "Real") != 0) {
-            fprintf(stderr, "fmu_host: the FMU has no Real input %s\n", in_names[i]);
+    for (int i = 0; i < m->n_in; i++) {
+        if (!find_variable(m->xml, m->in_names[i], &m->in_vars[i]) || strcmp(m->in_vars[i].type, "Real") != 0) {
+            fprintf(stderr, "fmu_host: the FMU has no Real input %s\n", m->in_names[i]);
             return 2;
         }
-        in_vr[i] = in_vars[i].vr;
+        m->in_vr[i] = m->in_vars[i].vr;
     }
-    if (!table_mode) {
-        if (!find_variable(xml, "stopped", &v) || strcmp(v.type, "Boolean") != 0) {
+    if (!o->table_mode) {
+        if (!find_variable(m->xml, "stopped", &v) || strcmp(v.type, "Boolean") != 0) {
             fprintf(stderr, "fmu_host: the FMU has no Boolean output stopped\n");
             return 2;
         }
-        stopped_vr = v.vr;
+        m->stopped_vr = v.vr;
     }
-    Variable pvars[MAX_PARAMS];
-    for (int i = 0; i < n_params; i++) {
+    for (int i = 0; i < o->n_params; i++) {
         char name[128];
-        const char *eq = strchr(params[i], '=');
-        snprintf(name, sizeof name, "%.*s", (int)(eq - params[i]), params[i]);
-        if (!find_variable(xml, name, &pvars[i])) {
+        const char *eq = strchr(o->params[i], '=');
+        snprintf(name, sizeof name, "%.*s", (int)(eq - o->params[i]), o->params[i]);
+        if (!find_variable(m->xml, name, &m->pvars[i])) {
             fprintf(stderr, "fmu_host: the FMU has no variable %s\n", name);
             return 1;
         }
     }
+    return 0;
+}
 
-    /* load the library */
-    snprintf(path, sizeof path, "%s/binaries/%s/%s.so", root, fmu->platform, model);
+/* Load the library and instantiate (leaves with 2 or 3 when that fails). */
+static void start(const Options *o, const Model *m) {
+    char path[PATH_MAX + 256];
+    snprintf(path, sizeof path, "%s/binaries/%s/%s.so", m->root, fmu->platform, m->model);
     void *lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
     if (!lib) {
         fprintf(stderr, "fmu_host: dlopen(%s) failed: %s\n", path, dlerror());
-        return 2;
+        leave(2);
     }
-    if (!fmu->bind(lib)) return 2;
-    if (!fmu->instantiate(instance_name, guid, root, resource_uri)) {
+    if (!fmu->bind(lib)) leave(2);
+    if (!fmu->instantiate(o->instance_name, m->guid, m->root, o->resource_uri)) {
         fprintf(stderr, "fmu_host: %s returned NULL\n", call_name(fmu, "Instantiate"));
         leave(3);
     }
     alive = 1;
-    CHECK(SetupExperiment, setup, (stop), 0.0);
-    for (int i = 0; i < n_params; i++) {
-        const char *value = strchr(params[i], '=') + 1;
-        Variable *p = &pvars[i];
+}
+
+/* Setup, the parameters, Initialization Mode. */
+static void initialize(const Options *o, const Model *m) {
+    CHECK(SetupExperiment, setup, (o->stop), 0.0);
+    for (int i = 0; i < o->n_params; i++) {
+        const char *value = strchr(o->params[i], '=') + 1;
+        const Variable *p = &m->pvars[i];
         if (strcmp(p->type, "Real") == 0) {
             double x = number(value, p->name);
             CHECK(SetReal, set_real, (&p->vr, 1, &x), 0.0);
@@ -422,46 +449,63 @@ int main(int argc, char **argv) {
     }
     CHECK(EnterInitializationMode, enter_initialization, (), 0.0);
     CHECK(ExitInitializationMode, exit_initialization, (), 0.0);
+}
 
-    /* the loop: outputs at t_k, inputs of t_k held over [t_k, t_k + h) */
+/* The loop: outputs at t_k, inputs of t_k held over [t_k, t_k + h). Returns the last k. */
+static long run(const Options *o, const Model *m, int *stopped) {
     printf("time");
-    for (int i = 0; i < n_out; i++) printf(",%s", out_names[i]);
+    for (int i = 0; i < m->n_out; i++) printf(",%s", m->out_names[i]);
     printf("\n");
-    long n_steps = lround(stop / step);
-    if (table_mode && n_steps > rows - 1) n_steps = rows - 1;
+    long n_steps = lround(o->stop / o->step), k = 0;
+    if (o->table_mode && n_steps > m->rows - 1) n_steps = m->rows - 1;
     double y[MAX_IO], u[MAX_IO];
-    int yi[MAX_IO], yb[MAX_IO], stopped = 0;
-    long k = 0;
+    int yi[MAX_IO], yb[MAX_IO];
+    *stopped = 0;
     for (;; k++) {
-        double t = k * step;
-        if (n_real) CHECK(GetReal, get_real, (out_real_vr, (size_t)n_real, y), t);
-        if (n_int) CHECK(GetInteger, get_integer, (out_int_vr, (size_t)n_int, yi), t);
-        if (n_bool) CHECK(GetBoolean, get_boolean, (out_bool_vr, (size_t)n_bool, yb), t);
-        if (!table_mode) CHECK(GetBoolean, get_boolean, (&stopped_vr, 1, &stopped), t);
+        double t = k * o->step;
+        if (m->n_real) CHECK(GetReal, get_real, (m->real_vr, (size_t)m->n_real, y), t);
+        if (m->n_int) CHECK(GetInteger, get_integer, (m->int_vr, (size_t)m->n_int, yi), t);
+        if (m->n_bool) CHECK(GetBoolean, get_boolean, (m->bool_vr, (size_t)m->n_bool, yb), t);
+        if (!o->table_mode) CHECK(GetBoolean, get_boolean, (&m->stopped_vr, 1, stopped), t);
         printf("%.17g", t);
-        for (int i = 0, r = 0, n = 0, b = 0; i < n_out; i++) {
-            const char *type = out_vars[i].type;
+        for (int i = 0, r = 0, n = 0, b = 0; i < m->n_out; i++) {
+            const char *type = m->out_vars[i].type;
             if (strcmp(type, "Real") == 0) printf(",%.17g", y[r++]);
             else if (strcmp(type, "Boolean") == 0) printf(",%d", yb[b++] ? 1 : 0);
-            else printf(",%d", (int)yi[n++]);
+            else printf(",%d", yi[n++]);
         }
         printf("\n");
-        if (stopped || k >= n_steps) break;
-        if (table_mode)
-            for (int i = 0; i < n_in; i++) u[i] = table[k * (n_in + 1) + 1 + i];
+        if (*stopped || k >= n_steps) break;
+        if (o->table_mode)
+            for (int i = 0; i < m->n_in; i++) u[i] = m->table[k * (m->n_in + 1) + 1 + i];
         else
-            u[0] = t < t_switch ? tb0 : tb1;
-        CHECK(SetReal, set_real, (in_vr, (size_t)n_in, u), t);
-        CHECK(DoStep, do_step, (t, step), t);
+            u[0] = t < o->t_switch ? o->tb0 : o->tb1;
+        CHECK(SetReal, set_real, (m->in_vr, (size_t)m->n_in, u), t);
+        CHECK(DoStep, do_step, (t, o->step), t);
     }
+    return k;
+}
+
+int main(int argc, char **argv) {
+    static Options o;
+    static Model m;
+    if (argc < 2) usage();
+    parse_options(argc, argv, &o);
+    int code = read_model(&o, &m);
+    if (!code) code = find_variables(&o, &m);
+    if (code) return code;
+    start(&o, &m);
+    initialize(&o, &m);
+    int stopped;
+    long k = run(&o, &m, &stopped);
     fflush(stdout);
     fprintf(stderr, "fmu_host: %ld steps, %s at t = %.9g s; worst status logged: %s\n", k,
-            stopped ? "car at rest" : (table_mode ? "end of the inputs or stop time" : "stop time"), k * step,
+            stopped ? "car at rest" : (o.table_mode ? "end of the inputs or stop time" : "stop time"), k * o.step,
             status_name(fmu, worst_logged));
-    CHECK(Terminate, terminate, (), k * step);
+    CHECK(Terminate, terminate, (), k * o.step);
     fmu->free_instance();
     alive = 0;
-    free(xml);
-    free(table);
+    free(m.xml);
+    free(m.table);
     leave(0);
 }
