@@ -6,6 +6,7 @@ adds which FMU failed, in which call, at which time, and the FMU's own log messa
 """
 from __future__ import annotations
 
+import ctypes
 import shutil
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
@@ -282,10 +283,11 @@ class FmuSlave:
         """``do_step(time, step)`` straight to the library's DoStep (status checked as in :meth:`_batch`)."""
         fn, component, tail = self.api.stepper(self.fmu)
         name = self.api.call("DoStep")
+        double = ctypes.c_double
 
         def do_step(time, step):
             self.time = time
-            status = fn(component, time, step, *tail)
+            status = fn(component, double(time), double(step), *tail)
             if status > 1:
                 self._fail(name, status, time)
         return do_step

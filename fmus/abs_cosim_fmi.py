@@ -155,8 +155,8 @@ class CoreModel:
     Subclasses set ``VARIABLES`` and ``DESCRIPTION`` and implement :meth:`make_core`, :meth:`compute`
     (outputs from the core and the inputs, without changing the core's state) and :meth:`advance`
     (one communication step). The FMI face (mixed in before this class, with its export library's
-    slave class after it) sets ``FMI_VERSION``, ``TYPES``, ``KINDS``, the three enumerations and
-    :meth:`log_error`.
+    slave class after it) sets ``FMI_VERSION``, ``TYPES``, ``KINDS``, the three enumerations, what a
+    step returns (``STEPPED``, ``REFUSED``) and :meth:`log_error`.
     """
 
     VARIABLES: tuple[Var, ...] = ()
@@ -170,6 +170,8 @@ class CoreModel:
     CAUSALITY: Any = None
     VARIABILITY: Any = None
     INITIAL: Any = None
+    STEPPED: Any = True       # what do_step returns for a step taken, and for one refused
+    REFUSED: Any = False
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -337,19 +339,20 @@ class CoreModel:
         self._refresh()
         self.check_outputs_finite()
 
-    def do_step(self, current_time: float, step_size: float) -> bool:
+    def do_step(self, current_time: float, step_size: float) -> Any:
+        """One communication step: the face's ``STEPPED``, or ``REFUSED`` (Discard) with the reason logged."""
         if step_size == 0.0:
             # FMI allows a zero-length step: nothing changes
-            return True
+            return self.STEPPED
         try:
             self.check_step(current_time, step_size)
             self.advance(current_time, step_size)
         except (ValueError, ArithmeticError) as error:
             self.log_error(f"{type(self).__name__} refused the step at t = {current_time:.6g} s: {error}")
-            return False
+            return self.REFUSED
         self.stepped(current_time, step_size)
         self._dirty = False
-        return True
+        return self.STEPPED
 
     # -- declared capabilities, the step contract and FMU state ------------------------------------
     #: Relative tolerance on a communication point: it must be the previous point plus the previous

@@ -11,8 +11,8 @@ from __future__ import annotations
 from xml.etree.ElementTree import Element, SubElement
 
 from abs_cosim_fmi import Var, declared_unit, unit_definitions
-from pythonfmu3 import (Boolean, Fmi3Causality, Fmi3Initial, Fmi3Slave, Fmi3Status, Fmi3Variability, Float64, Int32,
-                        String)
+from pythonfmu3 import (Boolean, Fmi3Causality, Fmi3Initial, Fmi3Slave, Fmi3Status, Fmi3StepResult, Fmi3Variability,
+                        Float64, Int32, String)
 from pythonfmu3.default_experiment import DefaultExperiment
 
 __all__ = ["Face", "Fmi3Slave"]
@@ -41,6 +41,9 @@ class Face:
     TYPES = {bool: Boolean, int: Int32, float: UnitFloat64, str: String}
     KINDS = (Float64, Int32, Boolean, String)
     CAUSALITY, VARIABILITY, INITIAL = Fmi3Causality, Fmi3Variability, Fmi3Initial
+    # pythonfmu3 reads ``status`` and ``terminateSimulation`` of a step's result: a bool has neither, and
+    # each failed lookup raises and clears an AttributeError in its C++, every step
+    STEPPED, REFUSED = Fmi3StepResult(Fmi3Status.ok), Fmi3StepResult(Fmi3Status.discard)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -59,6 +62,7 @@ class Face:
 
     def log_error(self, message: str) -> None:
         self.log(message, Fmi3Status.error)
+
 
     def to_xml(self, model_options: dict | None = None) -> Element:
         root = super().to_xml(model_options or {})
