@@ -154,7 +154,7 @@ FMI3_LAYOUT = Path("3.0") / "cs" / "linux64"
 
 def fmi_cases(fmi: int = 2) -> list[Case]:
     """The cases of FMI version ``fmi``: every case for 2.0, the FMUs alone for 3.0 (the systems run on
-    FMI 3.0 FMUs are checked equal to the FMI 2.0 runs instead: tests/system/test_fmi3.py)."""
+    FMI 3.0 FMUs are checked equal to the FMI 2.0 runs instead: tests/system/test_fmi3_systems.py)."""
     return cases() if fmi == 2 else [c for c in cases() if c.kind == "fmu"]
 
 

@@ -175,7 +175,7 @@ def packed3(fmus3):
 def test_ecos_runs_the_fmi3_systems_as_our_jacobi_master(ecos_engine, packed, packed3, name, direct):
     """ecos on the FMI 3.0 FMUs, from the .ssp unmodified and given the FMUs, connections and parameter
     set through its API (``direct``): the same rows as our master on the FMI 3.0 FMUs, which are the
-    rows of the FMI 2.0 master (tests/system/test_fmi3.py); the torque one row early, as in FMI 2.0.
+    rows of the FMI 2.0 master (tests/system/test_fmi3_systems.py); the torque one row early, as in FMI 2.0.
     Tolerance 0.0, measured: the same Python model, the same doubles, the same Jacobi order."""
     result = ecos_engine.simulate(packed3[name], direct=direct)
     assert result.error is None, result.error

@@ -139,7 +139,7 @@ def test_write_reproduces_the_references_on_their_platform(background_write):
     stdout, stderr = proc.communicate(timeout=300)
     assert proc.returncode == 0, stdout + stderr
     written = sorted(p.relative_to(folder) for p in folder.rglob("*") if p.is_file())
-    # the FMI 3.0 references (3.0/...) are written by `write --fmi 3` and checked by tests/system/test_fmi3.py
+    # the FMI 3.0 references (3.0/...) are written by `write --fmi 3` and checked by tests/system/test_fmi3_systems.py
     committed = sorted(p.relative_to(REFERENCE) for p in REFERENCE.rglob("*") if p.is_file()
                        and p.relative_to(REFERENCE).parts[0] != "3.0")
     assert written == committed
