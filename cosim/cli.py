@@ -30,7 +30,8 @@ EXAMPLES = {
     "build": """examples:
   abs-cosim build                      # FMUs into build/fmus/, systems into build/ssp/
   abs-cosim build -o dist/abs          # FMUs into dist/abs/fmus/, systems into dist/abs/ssp/
-  abs-cosim build --force AbsRig       # rebuild one FMU even if it is up to date""",
+  abs-cosim build --force AbsRig       # rebuild one FMU even if it is up to date
+  abs-cosim build --fmi both           # also the FMI 3.0 FMUs (build/fmi3/fmus/) and systems (build/fmi3/ssp/)""",
     "run": """examples:
   abs-cosim run                                   # the paper's GSMC run, constant reference slip
   abs-cosim run pid-velocity --plot slip.png      # PID, velocity-dependent reference, a picture
@@ -40,6 +41,7 @@ EXAMPLES = {
   abs-cosim run -o run.mat --signals 'plant.*,controller.brake_torque' --output-interval 0.01   # MATLAB
   abs-cosim run --fmus dist/abs -o run.parquet                # FMUs of 'abs-cosim build -o dist/abs'
   abs-cosim run my_system.ssp --fmus my_fmus/ --stop-time 5 --plot my.png   # your own system and FMUs
+  abs-cosim run gsmc-constant --fmi 3             # the same run through the FMI 3.0 FMUs
 systems: pid|gpid|smc|gsmc - constant|velocity (e.g. gsmc-constant), or a .ssp/.ssd path""",
     "info": """examples:
   abs-cosim info                                  # the default system, gsmc-constant
@@ -106,18 +108,20 @@ def _plot_path(path: str | None, what: str) -> Path | None:
 # -- commands -----------------------------------------------------------------------------------
 def cmd_build(args) -> int:
     from cosim import registry
-    from cosim.build import build_all
+    from cosim.build import FMI_CHOICES, build_all, fmu_folder
     from cosim.paths import BUILD
     from cosim.ssp import pack
 
     out = Path(args.output or BUILD)
     if out.exists() and not out.is_dir():
         raise UsageError(f"-o {out}: not a folder")
-    build_all(out / "fmus", args.names or None, force=args.force, progress=print)
-    if not args.names:
-        for name in registry.SYSTEMS:
-            path, built = pack(name, out / "ssp", fmu_dir=out / "fmus")
-            print(f"{'packed' if built else 'up to date'}: {path}")
+    for fmi in FMI_CHOICES[args.fmi]:
+        fmus = fmu_folder(out, fmi)
+        build_all(fmus, args.names or None, force=args.force, progress=print, fmi=fmi)
+        if not args.names:
+            for name in registry.SYSTEMS:   # DIR/ssp, DIR/fmi3/ssp: beside the FMUs they carry
+                path, built = pack(name, fmus.parent / "ssp", fmu_dir=fmus)
+                print(f"{'packed' if built else 'up to date'}: {path}")
     if out != BUILD:
         print(f"to use these FMUs: abs-cosim run --fmus {out} (or set ABS_COSIM_BUILD={out} for every command)")
     return 0
@@ -352,6 +356,9 @@ def parser() -> argparse.ArgumentParser:
                    help="output folder: FMUs into DIR/fmus, packed systems into DIR/ssp (default: $ABS_COSIM_BUILD, "
                         "else build); other commands use it with --fmus DIR or ABS_COSIM_BUILD=DIR")
     p.add_argument("--force", action="store_true", help="rebuild even if up to date")
+    p.add_argument("--fmi", choices=("2", "3", "both"), default="2",
+                   help="FMI version of the FMUs: 2 (default; DIR/fmus, DIR/ssp), 3 (DIR/fmi3/fmus, DIR/fmi3/ssp) "
+                        "or both")
 
     p = add("run", cmd_run, "co-simulate a system through its FMUs at 1 ms and print its metrics")
     p.add_argument("system", nargs="?", help="system name (default gsmc-constant) or a .ssp/.ssd path")
@@ -378,6 +385,8 @@ def parser() -> argparse.ArgumentParser:
                         "'abs-cosim info SYSTEM' lists them")
     p.add_argument("--plot", help="picture of slip, reference, speeds and torque over time, in the format "
                                   "its suffix names (.png, .pdf, .svg, ...)")
+    p.add_argument("--fmi", type=int, choices=(2, 3),
+                   help="FMI version of a named system's FMUs (default 2; 3 runs the FMI 3.0 variants)")
 
     p = add("info", cmd_info, "describe a system: components, connections, every parameter with its value, unit, "
             "range and where it is set, and the signals a run records")

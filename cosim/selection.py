@@ -48,8 +48,8 @@ def selected(args) -> str | None:
     system = getattr(args, "system", None)
     controller, reference = getattr(args, "controller", None), getattr(args, "reference", None)
     if system and is_path(system):
-        if controller or reference:
-            raise UsageError("--controller and --reference select a named system; they cannot change "
+        if controller or reference or getattr(args, "fmi", None):
+            raise UsageError("--controller, --reference and --fmi select a named system; they cannot change "
                              f"the system file {system}")
         if not Path(system).exists():
             raise UsageError(f"system file not found: {system}")
@@ -57,41 +57,55 @@ def selected(args) -> str | None:
     return system_name(system, controller, reference)
 
 
-def build_if_needed(fmu_dir: Path) -> None:
-    """Build what is out of date in ``fmu_dir``; when that is anything, say so first (on stderr: stdout
-    carries the results), since the first build takes 10-20 s."""
+def build_if_needed(fmu_dir: Path, fmi: int = 2) -> None:
+    """Build what is out of date in ``fmu_dir`` (FMUs of FMI version ``fmi``); when that is anything,
+    say so first (on stderr: stdout carries the results), since the first build takes 10-20 s."""
     from .build import build_all, out_of_date
 
-    missing = out_of_date(fmu_dir)
+    missing = out_of_date(fmu_dir, fmi=fmi)
     if missing:
         print(f"abs-cosim: building {len(missing)} FMU(s) into {fmu_dir} ({', '.join(missing)}); this takes "
               "10-20 s once, later commands reuse them", file=sys.stderr, flush=True)
-    build_all(fmu_dir, progress=(lambda line: print(f"  {line}", file=sys.stderr, flush=True)) if missing else None)
+    build_all(fmu_dir, progress=(lambda line: print(f"  {line}", file=sys.stderr, flush=True)) if missing else None,
+              fmi=fmi)
 
 
 def prepare(args, name: str | None):
     """The SystemDescription to run: the named system ``name`` (its template with the FMUs of
-    ``--fmus DIR``, else those of build/fmus, built there first if needed) or the path of an .ssp, .ssd
-    or SSP folder (components it lacks from ``--fmus DIR``)."""
-    from .paths import FMU_DIR, SSP_SOURCES
+    ``--fmus DIR``, else those of build/fmus - build/fmi3/fmus for ``--fmi 3`` - built there first if
+    needed) or the path of an .ssp, .ssd or SSP folder (components it lacks from ``--fmus DIR``)."""
+    from .paths import SSP_SOURCES
     from .ssp import SspError, read_system
 
-    fmus = fmu_folder(getattr(args, "fmus", None))
+    fmi = getattr(args, "fmi", None) or 2
+    fmus = fmu_folder(getattr(args, "fmus", None), fmi)
     try:
         if name is None:
             return read_system(args.system, fmu_dir=fmus)
         if fmus is None:
-            build_if_needed(FMU_DIR)
-        return read_system(SSP_SOURCES / name, fmu_dir=fmus or FMU_DIR)
+            fmus = default_fmus(fmi)
+            build_if_needed(fmus, fmi)
+        return read_system(SSP_SOURCES / name, fmu_dir=fmus)
     except SspError as error:
         raise UsageError(str(error)) from None
 
 
-def fmu_folder(path: str | None) -> Path | None:
-    """``--fmus DIR``: a folder of FMUs, or a build folder (``build -o DIR``) whose ``fmus/`` holds them."""
+def default_fmus(fmi: int = 2) -> Path:
+    """Where the FMUs of FMI version ``fmi`` are built when no ``--fmus`` is given."""
+    from .build import fmu_folder as build_layout
+    from .paths import BUILD
+
+    return build_layout(BUILD, fmi)
+
+
+def fmu_folder(path: str | None, fmi: int = 2) -> Path | None:
+    """``--fmus DIR``: a folder of FMUs, or a build folder (``build -o DIR``) whose ``fmus/`` (for FMI
+    3.0 ``fmi3/fmus/``) holds them."""
+    from .build import fmu_folder as build_layout
+
     folder = readable_folder("--fmus", path)
-    if folder is not None and not any(folder.glob("*.fmu")) and (folder / "fmus").is_dir():
-        return folder / "fmus"
+    if folder is not None and not any(folder.glob("*.fmu")) and build_layout(folder, fmi).is_dir():
+        return build_layout(folder, fmi)
     return folder
 
 

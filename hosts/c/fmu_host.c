@@ -1,8 +1,9 @@
 /*
- * fmu_host: a minimal FMI 2.0 co-simulation host in C for the abs-cosim FMUs (no Python in it).
+ * fmu_host: a minimal FMI 2.0 and 3.0 co-simulation host in C for the abs-cosim FMUs (no Python in it).
  *
  * Loads the shared library of an unzipped FMU with dlopen, instantiates it, sets parameters,
- * initializes it and steps it at a fixed communication step, in one of two modes:
+ * initializes it and steps it at a fixed communication step, in one of two modes (the FMI version is
+ * the model description's fmiVersion; the calls of each version: fmi2_backend.c, fmi3_backend.c):
  *
  *  - profile (the default; the AbsRig plant): a brake-torque step profile (torque_before until
  *    t_switch, then torque_after), until the FMU's Boolean output "stopped" is true or the stop time
@@ -22,9 +23,11 @@
  *                               [--resource-uri URI] [--probe-after-fatal]
  *
  * Defaults: step 1e-3 s, stop 3 s, switch 0.1 s, torque 0 then 5 N.m, instance "plant" (profile) or
- * "fmu" (inputs), resource URI file://<dir>/resources. --probe-after-fatal: when a call returns
- * fmi2Fatal, call fmi2GetReal, fmi2DoStep and fmi2FreeInstance once more and print their statuses on
- * stderr (what an FMU must survive from a careless host).
+ * "fmu" (inputs), resource location file://<dir>/resources (FMI 3.0: the path <dir>/resources/).
+ * --probe-after-fatal: when a call returns Fatal, call GetReal (FMI 3.0: GetFloat64), DoStep and
+ * FreeInstance once more and print their statuses on stderr (what an FMU must survive from a careless
+ * host). FMI 3.0: a step that leaves eventHandlingNeeded, terminateSimulation or earlyReturn true
+ * fails (they start true, so an FMU that does not write them is caught).
  * Parameters may be Real, Integer, Boolean (true/false/1/0) or String: the type is read from the
  * FMU's modelDescription.xml (a deliberately small attribute scanner, enough for pythonfmu's files).
  *
@@ -33,9 +36,8 @@
  * The abs-cosim FMUs' Linux binary is a loader that finds a Python with numpy by itself when the
  * process has none (see hosts/README.md): this host needs no environment variable and no libpython.
  *
- * The host leaves with _exit() once its output is flushed: with pythonfmu FMUs that are not built by
- * abs-cosim, pythonfmu 0.7.0's library destructor can abort the process at exit ("free(): corrupted
- * unsorted chunks"; hosts/README.md). Nothing of the host is lost (stdout and stderr are flushed).
+ * The host leaves with _exit() once its output is flushed (stdout and stderr): pythonfmu FMUs not built
+ * by abs-cosim can abort a process at exit (docs/PYTHONFMU.md#exit-abort).
  */
 #include <dlfcn.h>
 #include <limits.h>
@@ -46,43 +48,39 @@
 #include <string.h>
 #include <unistd.h>
 
-#include "fmi2FunctionTypes.h"
+#include "backend.h"
 
 #define MAX_PARAMS 64
 #define MAX_IO 64
 
-static const char *STATUS_NAMES[] = {"fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error", "fmi2Fatal",
-                                     "fmi2Pending"};
+const char *status_name(const Backend *backend, int status) {
+    static const char *names[] = {"OK", "Warning", "Discard", "Error", "Fatal", "Pending"};
+    static char text[32];
+    if (status < 0 || status > 5) return "unknown status";
+    snprintf(text, sizeof text, "%s%s", backend->prefix, names[status]);
+    return text;
+}
 
-static const char *status_name(fmi2Status s) {
-    return (s >= 0 && s <= fmi2Pending) ? STATUS_NAMES[s] : "unknown status";
+int worst_logged = 0;
+
+void note_logged(int status) {
+    if (status > worst_logged && status <= 5) worst_logged = status;
+}
+
+/* The name of a call in the FMU's version: GetReal -> fmi2GetReal or fmi3GetFloat64. */
+static const char *call_name(const Backend *backend, const char *call) {
+    static const char *renamed[][2] = {{"GetReal", "GetFloat64"}, {"GetInteger", "GetInt32"},
+                                       {"SetReal", "SetFloat64"}, {"SetInteger", "SetInt32"},
+                                       {"Instantiate", "InstantiateCoSimulation"}};
+    static char text[64];
+    const char *name = call;
+    for (size_t i = 0; backend->prefix[3] == '3' && i < sizeof renamed / sizeof *renamed; i++)
+        if (strcmp(call, renamed[i][0]) == 0) name = renamed[i][1];
+    snprintf(text, sizeof text, "%s%s", backend->prefix, name);
+    return text;
 }
 
 /* ---- the FMU's functions ---------------------------------------------------------------------- */
-typedef struct {
-    void *lib;
-    fmi2InstantiateTYPE *Instantiate;
-    fmi2FreeInstanceTYPE *FreeInstance;
-    fmi2SetupExperimentTYPE *SetupExperiment;
-    fmi2EnterInitializationModeTYPE *EnterInitializationMode;
-    fmi2ExitInitializationModeTYPE *ExitInitializationMode;
-    fmi2TerminateTYPE *Terminate;
-    fmi2GetRealTYPE *GetReal;
-    fmi2GetIntegerTYPE *GetInteger;
-    fmi2GetBooleanTYPE *GetBoolean;
-    fmi2SetRealTYPE *SetReal;
-    fmi2SetIntegerTYPE *SetInteger;
-    fmi2SetBooleanTYPE *SetBoolean;
-    fmi2SetStringTYPE *SetString;
-    fmi2DoStepTYPE *DoStep;
-} Fmu;
-
-static void *symbol(void *lib, const char *name) {
-    void *p = dlsym(lib, name);
-    if (!p) fprintf(stderr, "fmu_host: %s not found in the FMU's library: %s\n", name, dlerror());
-    return p;
-}
-
 /* ---- modelDescription.xml: a small attribute scanner ----------------------------------------- */
 static char *read_file(const char *path) {
     FILE *f = fopen(path, "rb");
@@ -114,60 +112,54 @@ static int tag_attr(const char *tag, const char *attr, char *out, size_t size) {
 
 typedef struct {
     char name[128];
-    fmi2ValueReference vr;
-    char type[16];   /* Real, Integer, Boolean, String, Enumeration */
+    ValueReference vr;
+    char type[16];   /* FMI 2.0 names: Real, Integer, Boolean, String, Enumeration */
 } Variable;
 
-/* Find the ScalarVariable `name`: its value reference and type element. */
+/* The FMI 2.0 type name of the element at elem ("<Real", "<Float64", ...), or NULL. */
+static const char *type_of(const char *elem) {
+    static const char *types[][2] = {{"Real", "Real"}, {"Integer", "Integer"}, {"Boolean", "Boolean"},
+                                     {"String", "String"}, {"Enumeration", "Enumeration"}, {"Float64", "Real"},
+                                     {"Int32", "Integer"}};
+    for (size_t i = 0; i < sizeof types / sizeof *types; i++) {
+        size_t n = strlen(types[i][0]);
+        if (strncmp(elem + 1, types[i][0], n) == 0 && strchr(" />", elem[1 + n])) return types[i][1];
+    }
+    return NULL;
+}
+
+/* Find the variable `name`: its value reference and type (FMI 2.0: a ScalarVariable with a type
+ * element inside; FMI 3.0: an element named by its type). */
 static int find_variable(const char *xml, const char *name, Variable *v) {
-    const char *p = xml;
-    char buf[256], vr[32];
-    while ((p = strstr(p, "<ScalarVariable")) != NULL) {
-        if (tag_attr(p, "name", buf, sizeof buf) && strcmp(buf, name) == 0) {
-            if (!tag_attr(p, "valueReference", vr, sizeof vr)) return 0;
-            const char *body = strchr(p, '>');
-            if (!body) return 0;
-            const char *types[] = {"Real", "Integer", "Boolean", "String", "Enumeration"};
-            const char *elem = strchr(body, '<');
-            if (!elem) return 0;
-            for (size_t i = 0; i < sizeof types / sizeof *types; i++) {
-                size_t n = strlen(types[i]);
-                if (strncmp(elem + 1, types[i], n) == 0 && strchr(" />", elem[1 + n])) {
-                    snprintf(v->name, sizeof v->name, "%s", name);
-                    v->vr = (fmi2ValueReference)strtoul(vr, NULL, 10);
-                    snprintf(v->type, sizeof v->type, "%s", types[i]);
-                    return 1;
-                }
-            }
-            return 0;
+    char buf[256], vr[32], key[160];
+    snprintf(key, sizeof key, " name=\"%s\"", name);
+    for (const char *p = strstr(xml, key); p; p = strstr(p + 1, key)) {
+        const char *tag = p;
+        while (tag > xml && *tag != '<') tag--;
+        if (!tag_attr(tag, "name", buf, sizeof buf) || strcmp(buf, name) != 0) continue;
+        if (!tag_attr(tag, "valueReference", vr, sizeof vr)) return 0;
+        const char *type = NULL;
+        if (strncmp(tag, "<ScalarVariable", 15) == 0) {
+            const char *body = strchr(tag, '>'), *elem = body ? strchr(body, '<') : NULL;
+            type = elem ? type_of(elem) : NULL;
+        } else {
+            type = type_of(tag);
         }
-        p += 1;
+        if (!type) return 0;
+        snprintf(v->name, sizeof v->name, "%s", name);
+        v->vr = (ValueReference)strtoul(vr, NULL, 10);
+        snprintf(v->type, sizeof v->type, "%s", type);
+        return 1;
     }
     return 0;
 }
 
-/* ---- callbacks ------------------------------------------------------------------------------- */
-static fmi2Status worst_logged = fmi2OK;
-
-static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status,
-                   fmi2String category, fmi2String message, ...) {
-    (void)env;
-    if (status > worst_logged && status <= fmi2Pending) worst_logged = status;
-    fprintf(stderr, "[%s] [%s] [%s] ", instance ? instance : "?", status_name(status),
-            category ? category : "");
-    va_list args;
-    va_start(args, message);
-    vfprintf(stderr, message ? message : "", args);
-    va_end(args);
-    fputc('\n', stderr);
-}
-
 /* ---- status checks ----------------------------------------------------------------------------- */
-static Fmu fmu;
-static fmi2Component instance = NULL;
+static const Backend *fmu = NULL;
+static int alive = 0;   /* instantiated and not freed */
 
-/* After fmi2Error the instance may only be freed (or reset); after fmi2Fatal no FMI function may be
- * called at all (FMI 2.0, 2.1.3), and pythonfmu 0.7.0 corrupts the interpreter if it is freed then. */
+/* After Error the instance may only be freed (or reset); after Fatal no FMI function may be called
+ * at all (FMI 2.0, 2.1.3; FMI 3.0, 2.3.3; docs/PYTHONFMU.md#fatal). */
 static void leave(int code) {
     fflush(stdout);
     fflush(stderr);
@@ -176,28 +168,33 @@ static void leave(int code) {
 
 static int probe_after_fatal = 0;
 
-static void fail(const char *call, fmi2Status status, double time) {
-    fprintf(stderr, "fmu_host: %s returned %s at t = %.9g s\n", call, status_name(status), time);
-    if (instance && status == fmi2Fatal && probe_after_fatal) {
-        fmi2ValueReference vr = 0;
-        fmi2Real x = 0;
-        fprintf(stderr, "fmu_host: after fmi2Fatal: fmi2GetReal -> %s\n", status_name(fmu.GetReal(instance, &vr, 1, &x)));
-        fprintf(stderr, "fmu_host: after fmi2Fatal: fmi2DoStep -> %s\n",
-                status_name(fmu.DoStep(instance, time, 1e-3, fmi2True)));
-        fmu.FreeInstance(instance);
-        fprintf(stderr, "fmu_host: after fmi2Fatal: fmi2FreeInstance returned\n");
-    } else if (instance && status != fmi2Fatal) {
-        fmu.FreeInstance(instance);
+static void fail(const char *call, int status, double time) {
+    fprintf(stderr, "fmu_host: %s returned %s at t = %.9g s\n", call_name(fmu, call), status_name(fmu, status), time);
+    if (alive && status == 4 && probe_after_fatal) {
+        ValueReference vr = 0;
+        double x = 0;
+        char fatal[32];   /* status_name and call_name return static buffers */
+        snprintf(fatal, sizeof fatal, "%s", status_name(fmu, 4));
+        int got = fmu->get_real(&vr, 1, &x);   /* the FMU logs before the line below is written */
+        fprintf(stderr, "fmu_host: after %s: %s -> ", fatal, call_name(fmu, "GetReal"));
+        fprintf(stderr, "%s\n", status_name(fmu, got));
+        int stepped = fmu->do_step(time, 1e-3);
+        fprintf(stderr, "fmu_host: after %s: %s -> ", fatal, call_name(fmu, "DoStep"));
+        fprintf(stderr, "%s\n", status_name(fmu, stepped));
+        fmu->free_instance();
+        fprintf(stderr, "fmu_host: after %s: %s returned\n", fatal, call_name(fmu, "FreeInstance"));
+    } else if (alive && status != 4) {
+        fmu->free_instance();
     }
     leave(3);
 }
 
-/* CHECK(SetupExperiment, (instance, ...), t): call fmu.SetupExperiment and stop on a status above
- * fmi2Warning, naming the FMI function (fmi2SetupExperiment) in the message */
-#define CHECK(function, args, time)                                        \
-    do {                                                                   \
-        fmi2Status status_ = fmu.function args;                            \
-        if (status_ > fmi2Warning) fail("fmi2" #function, status_, (time)); \
+/* CHECK(SetupExperiment, setup, (stop), t): call fmu->setup and stop on a status above Warning,
+ * naming the FMI function (fmi2SetupExperiment) in the message */
+#define CHECK(call, function, args, time)                  \
+    do {                                                   \
+        int status_ = fmu->function args;                  \
+        if (status_ > 1) fail(#call, status_, (time));     \
     } while (0)
 
 static void usage(void) {
@@ -245,8 +242,13 @@ static long read_table(const char *path, char names[][128], int *n_names, double
     long rows = 0, cap = 1024;
     int width = *n_names + 1;
     double *v = malloc(sizeof(double) * (size_t)(cap * width));
-    while ((line = strtok_r(NULL, "\r\n", &save)) != NULL) {
-        if (rows == cap) v = realloc(v, sizeof(double) * (size_t)((cap *= 2) * width));
+    while (v && (line = strtok_r(NULL, "\r\n", &save)) != NULL) {
+        if (rows == cap) {
+            double *grown = realloc(v, sizeof(double) * (size_t)((cap *= 2) * width));
+            if (!grown) free(v);
+            v = grown;
+            if (!v) break;
+        }
         char *p = line;
         for (int j = 0; j < width; j++) {
             char *end;
@@ -259,6 +261,10 @@ static long read_table(const char *path, char names[][128], int *n_names, double
         }
         rows++;
     }
+    if (!v) {
+        fprintf(stderr, "fmu_host: %s: out of memory\n", path);
+        exit(1);
+    }
     if (rows == 0) {
         fprintf(stderr, "fmu_host: %s has no rows\n", path);
         exit(1);
@@ -268,13 +274,27 @@ static long read_table(const char *path, char names[][128], int *n_names, double
     return rows;
 }
 
-int main(int argc, char **argv) {
-    if (argc < 2) usage();
-    const char *dir = argv[1];
-    double step = 1e-3, stop = 3.0, t_switch = 0.1, tb0 = 0.0, tb1 = 5.0;
+/* ---- the run ------------------------------------------------------------------------------------- */
+typedef struct {
+    const char *dir, *inputs_csv, *outputs_list, *instance_name, *resource_uri;
     const char *params[MAX_PARAMS];
-    const char *inputs_csv = NULL, *outputs_list = NULL, *instance_name = NULL, *resource_uri = NULL;
-    int n_params = 0;
+    int n_params, table_mode;
+    double step, stop, t_switch, tb0, tb1;
+} Options;
+
+typedef struct {
+    char root[PATH_MAX], guid[128], model[128];
+    char *xml;
+    char in_names[MAX_IO][128], out_names[MAX_IO][128];
+    int n_in, n_out, n_real, n_int, n_bool;
+    Variable out_vars[MAX_IO], in_vars[MAX_IO], pvars[MAX_PARAMS];
+    ValueReference in_vr[MAX_IO], real_vr[MAX_IO], int_vr[MAX_IO], bool_vr[MAX_IO], stopped_vr;
+    double *table;
+    long rows;
+} Model;
+
+static void parse_options(int argc, char **argv, Options *o) {
+    *o = (Options){.dir = argv[1], .step = 1e-3, .stop = 3.0, .t_switch = 0.1, .tb0 = 0.0, .tb1 = 5.0};
     for (int i = 2; i < argc; i++) {
         const char *a = argv[i];
         if (strcmp(a, "--probe-after-fatal") == 0) {
@@ -284,203 +304,208 @@ int main(int argc, char **argv) {
         if (i + 1 >= argc) usage();
         const char *value = argv[++i];
         if (strcmp(a, "--set") == 0) {
-            if (n_params == MAX_PARAMS || !strchr(value, '=')) usage();
-            params[n_params++] = value;
-        } else if (strcmp(a, "--step") == 0) step = number(value, "step");
-        else if (strcmp(a, "--stop") == 0) stop = number(value, "stop");
-        else if (strcmp(a, "--switch") == 0) t_switch = number(value, "switch");
-        else if (strcmp(a, "--torque-before") == 0) tb0 = number(value, "torque-before");
-        else if (strcmp(a, "--torque-after") == 0) tb1 = number(value, "torque-after");
-        else if (strcmp(a, "--inputs") == 0) inputs_csv = value;
-        else if (strcmp(a, "--outputs") == 0) outputs_list = value;
-        else if (strcmp(a, "--instance") == 0) instance_name = value;
-        else if (strcmp(a, "--resource-uri") == 0) resource_uri = value;
+            if (o->n_params == MAX_PARAMS || !strchr(value, '=')) usage();
+            o->params[o->n_params++] = value;
+        } else if (strcmp(a, "--step") == 0) o->step = number(value, "step");
+        else if (strcmp(a, "--stop") == 0) o->stop = number(value, "stop");
+        else if (strcmp(a, "--switch") == 0) o->t_switch = number(value, "switch");
+        else if (strcmp(a, "--torque-before") == 0) o->tb0 = number(value, "torque-before");
+        else if (strcmp(a, "--torque-after") == 0) o->tb1 = number(value, "torque-after");
+        else if (strcmp(a, "--inputs") == 0) o->inputs_csv = value;
+        else if (strcmp(a, "--outputs") == 0) o->outputs_list = value;
+        else if (strcmp(a, "--instance") == 0) o->instance_name = value;
+        else if (strcmp(a, "--resource-uri") == 0) o->resource_uri = value;
         else usage();
     }
-    if (!(step > 0) || !(stop > 0)) {
+    if (!(o->step > 0) || !(o->stop > 0)) {
         fprintf(stderr, "fmu_host: step and stop must be > 0\n");
-        return 1;
+        exit(1);
     }
-    if (!inputs_csv != !outputs_list) {
+    if (!o->inputs_csv != !o->outputs_list) {
         fprintf(stderr, "fmu_host: --inputs and --outputs go together\n");
-        return 1;
+        exit(1);
     }
-    int table_mode = inputs_csv != NULL;
-    if (!instance_name) instance_name = table_mode ? "fmu" : "plant";
+    o->table_mode = o->inputs_csv != NULL;
+    if (!o->instance_name) o->instance_name = o->table_mode ? "fmu" : "plant";
+}
 
-    /* the model description: GUID, model identifier, value references */
-    char root[PATH_MAX], path[PATH_MAX + 256];
-    if (!realpath(dir, root)) {
-        fprintf(stderr, "fmu_host: %s: no such directory\n", dir);
+/* The model description: FMI version (the backend), token, model identifier. 0, or the exit code. */
+static int read_model(const Options *o, Model *m) {
+    char path[PATH_MAX + 256], version[16];
+    if (!realpath(o->dir, m->root)) {
+        fprintf(stderr, "fmu_host: %s: no such directory\n", o->dir);
         return 2;
     }
-    snprintf(path, sizeof path, "%s/modelDescription.xml", root);
-    char *xml = read_file(path);
-    if (!xml) {
+    snprintf(path, sizeof path, "%s/modelDescription.xml", m->root);
+    if (!(m->xml = read_file(path))) {
         fprintf(stderr, "fmu_host: cannot read %s\n", path);
         return 2;
     }
-    char guid[128], model[128];
-    const char *md = strstr(xml, "<fmiModelDescription");
-    const char *cs = strstr(xml, "<CoSimulation");
-    if (!md || !tag_attr(md, "guid", guid, sizeof guid) || !cs ||
-        !tag_attr(cs, "modelIdentifier", model, sizeof model)) {
+    const char *md = strstr(m->xml, "<fmiModelDescription"), *cs = strstr(m->xml, "<CoSimulation");
+    if (!md || !tag_attr(md, "fmiVersion", version, sizeof version) || (version[0] != '2' && version[0] != '3')) {
+        fprintf(stderr, "fmu_host: %s: not an FMI 2.0 or 3.0 model description\n", path);
+        return 2;
+    }
+    fmu = version[0] == '3' ? &FMI3_BACKEND : &FMI2_BACKEND;
+    if (!tag_attr(md, version[0] == '3' ? "instantiationToken" : "guid", m->guid, sizeof m->guid) || !cs ||
+        !tag_attr(cs, "modelIdentifier", m->model, sizeof m->model)) {
         fprintf(stderr, "fmu_host: %s: no guid or no CoSimulation modelIdentifier\n", path);
         return 2;
     }
-    /* profile mode: the plant's outputs and its torque input; table mode: the CSV's inputs and the
-     * listed outputs */
-    const char *plant_out[] = {"omega1", "omega2", "vehicle_speed", "slip", "distance"};
-    char in_names[MAX_IO][128], out_names[MAX_IO][128];
-    int n_in = 0, n_out = 0;
-    double *table = NULL;
-    long rows = 0;
-    if (table_mode) {
-        rows = read_table(inputs_csv, in_names, &n_in, &table);
+    return 0;
+}
+
+/* The variables of the run: profile mode, the plant's outputs and its torque input; table mode, the
+ * CSV's inputs and the listed outputs; and the parameters to set. 0, or the exit code. */
+static int find_variables(const Options *o, Model *m) {
+    static const char *plant_out[] = {"omega1", "omega2", "vehicle_speed", "slip", "distance"};
+    Variable v;
+    if (o->table_mode) {
+        m->rows = read_table(o->inputs_csv, m->in_names, &m->n_in, &m->table);
         char list[4096];
-        snprintf(list, sizeof list, "%s", outputs_list);
+        snprintf(list, sizeof list, "%s", o->outputs_list);
         for (char *save = NULL, *p = strtok_r(list, ",", &save); p; p = strtok_r(NULL, ",", &save)) {
-            if (n_out == MAX_IO) usage();
-            snprintf(out_names[n_out++], 128, "%s", p);
+            if (m->n_out == MAX_IO) usage();
+            snprintf(m->out_names[m->n_out++], 128, "%s", p);
         }
     } else {
-        for (int i = 0; i < 5; i++) snprintf(out_names[n_out++], 128, "%s", plant_out[i]);
-        snprintf(in_names[n_in++], 128, "%s", "brake_torque");
+        for (int i = 0; i < 5; i++) snprintf(m->out_names[m->n_out++], 128, "%s", plant_out[i]);
+        snprintf(m->in_names[m->n_in++], 128, "%s", "brake_torque");
     }
-    Variable out_vars[MAX_IO], in_vars[MAX_IO], v;
-    fmi2ValueReference in_vr[MAX_IO], out_real_vr[MAX_IO], out_int_vr[MAX_IO], out_bool_vr[MAX_IO], stopped_vr = 0;
-    int n_real = 0, n_int = 0, n_bool = 0;
-    for (int i = 0; i < n_out; i++) {
-        if (!find_variable(xml, out_names[i], &out_vars[i]) || strcmp(out_vars[i].type, "String") == 0 ||
-            (!table_mode && strcmp(out_vars[i].type, "Real") != 0)) {
-            fprintf(stderr, "fmu_host: the FMU has no %s variable %s\n", table_mode ? "Real, Integer or Boolean" : "Real",
-                    out_names[i]);
+    for (int i = 0; i < m->n_out; i++) {
+        Variable *out = &m->out_vars[i];
+        if (!find_variable(m->xml, m->out_names[i], out) || strcmp(out->type, "String") == 0 ||
+            (!o->table_mode && strcmp(out->type, "Real") != 0)) {
+            fprintf(stderr, "fmu_host: the FMU has no %s variable %s\n",
+                    o->table_mode ? "Real, Integer or Boolean" : "Real", m->out_names[i]);
             return 2;
         }
-        const char *t = out_vars[i].type;
-        if (strcmp(t, "Real") == 0) out_real_vr[n_real++] = out_vars[i].vr;
-        else if (strcmp(t, "Boolean") == 0) out_bool_vr[n_bool++] = out_vars[i].vr;
-        else out_int_vr[n_int++] = out_vars[i].vr;
+        if (strcmp(out->type, "Real") == 0) m->real_vr[m->n_real++] = out->vr;
+        else if (strcmp(out->type, "Boolean") == 0) m->bool_vr[m->n_bool++] = out->vr;
+        else m->int_vr[m->n_int++] = out->vr;
     }
-    for (int i = 0; i < n_in; i++) {
-        if (!find_variable(xml, in_names[i], &in_vars[i]) || strcmp(in_vars[i].type, "Real") != 0) {
-            fprintf(stderr, "fmu_host: the FMU has no Real input %s\n", in_names[i]);
+    for (int i = 0; i < m->n_in; i++) {
+        if (!find_variable(m->xml, m->in_names[i], &m->in_vars[i]) || strcmp(m->in_vars[i].type, "Real") != 0) {
+            fprintf(stderr, "fmu_host: the FMU has no Real input %s\n", m->in_names[i]);
             return 2;
         }
-        in_vr[i] = in_vars[i].vr;
+        m->in_vr[i] = m->in_vars[i].vr;
     }
-    if (!table_mode) {
-        if (!find_variable(xml, "stopped", &v) || strcmp(v.type, "Boolean") != 0) {
+    if (!o->table_mode) {
+        if (!find_variable(m->xml, "stopped", &v) || strcmp(v.type, "Boolean") != 0) {
             fprintf(stderr, "fmu_host: the FMU has no Boolean output stopped\n");
             return 2;
         }
-        stopped_vr = v.vr;
+        m->stopped_vr = v.vr;
     }
-    Variable pvars[MAX_PARAMS];
-    for (int i = 0; i < n_params; i++) {
+    for (int i = 0; i < o->n_params; i++) {
         char name[128];
-        const char *eq = strchr(params[i], '=');
-        snprintf(name, sizeof name, "%.*s", (int)(eq - params[i]), params[i]);
-        if (!find_variable(xml, name, &pvars[i])) {
+        const char *eq = strchr(o->params[i], '=');
+        snprintf(name, sizeof name, "%.*s", (int)(eq - o->params[i]), o->params[i]);
+        if (!find_variable(m->xml, name, &m->pvars[i])) {
             fprintf(stderr, "fmu_host: the FMU has no variable %s\n", name);
             return 1;
         }
     }
+    return 0;
+}
 
-    /* load the library */
-    snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", root, model);
-    fmu.lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
-    if (!fmu.lib) {
+/* Load the library and instantiate (leaves with 2 or 3 when that fails). */
+static void start(const Options *o, const Model *m) {
+    char path[PATH_MAX + 256];
+    snprintf(path, sizeof path, "%s/binaries/%s/%s.so", m->root, fmu->platform, m->model);
+    void *lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    if (!lib) {
         fprintf(stderr, "fmu_host: dlopen(%s) failed: %s\n", path, dlerror());
-        return 2;
+        leave(2);
     }
-    if (!(fmu.Instantiate = symbol(fmu.lib, "fmi2Instantiate")) ||
-        !(fmu.FreeInstance = symbol(fmu.lib, "fmi2FreeInstance")) ||
-        !(fmu.SetupExperiment = symbol(fmu.lib, "fmi2SetupExperiment")) ||
-        !(fmu.EnterInitializationMode = symbol(fmu.lib, "fmi2EnterInitializationMode")) ||
-        !(fmu.ExitInitializationMode = symbol(fmu.lib, "fmi2ExitInitializationMode")) ||
-        !(fmu.Terminate = symbol(fmu.lib, "fmi2Terminate")) ||
-        !(fmu.GetReal = symbol(fmu.lib, "fmi2GetReal")) ||
-        !(fmu.GetInteger = symbol(fmu.lib, "fmi2GetInteger")) ||
-        !(fmu.GetBoolean = symbol(fmu.lib, "fmi2GetBoolean")) ||
-        !(fmu.SetReal = symbol(fmu.lib, "fmi2SetReal")) ||
-        !(fmu.SetInteger = symbol(fmu.lib, "fmi2SetInteger")) ||
-        !(fmu.SetBoolean = symbol(fmu.lib, "fmi2SetBoolean")) ||
-        !(fmu.SetString = symbol(fmu.lib, "fmi2SetString")) ||
-        !(fmu.DoStep = symbol(fmu.lib, "fmi2DoStep")))
-        return 2;
-
-    /* instantiate: the resource location is a file URI of <dir>/resources */
-    char resources[PATH_MAX + 32];
-    snprintf(resources, sizeof resources, "file://%s/resources", root);
-    fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
-    instance = fmu.Instantiate(instance_name, fmi2CoSimulation, guid, resource_uri ? resource_uri : resources,
-                               &callbacks, fmi2False, fmi2True);
-    if (!instance) {
-        fprintf(stderr, "fmu_host: fmi2Instantiate returned NULL\n");
+    if (!fmu->bind(lib)) leave(2);
+    if (!fmu->instantiate(o->instance_name, m->guid, m->root, o->resource_uri)) {
+        fprintf(stderr, "fmu_host: %s returned NULL\n", call_name(fmu, "Instantiate"));
         leave(3);
     }
-    CHECK(SetupExperiment, (instance, fmi2False, 0.0, 0.0, fmi2True, stop), 0.0);
-    for (int i = 0; i < n_params; i++) {
-        const char *value = strchr(params[i], '=') + 1;
-        Variable *p = &pvars[i];
+    alive = 1;
+}
+
+/* Setup, the parameters, Initialization Mode. */
+static void initialize(const Options *o, const Model *m) {
+    CHECK(SetupExperiment, setup, (o->stop), 0.0);
+    for (int i = 0; i < o->n_params; i++) {
+        const char *value = strchr(o->params[i], '=') + 1;
+        const Variable *p = &m->pvars[i];
         if (strcmp(p->type, "Real") == 0) {
-            fmi2Real x = number(value, p->name);
-            CHECK(SetReal, (instance, &p->vr, 1, &x), 0.0);
+            double x = number(value, p->name);
+            CHECK(SetReal, set_real, (&p->vr, 1, &x), 0.0);
         } else if (strcmp(p->type, "Integer") == 0 || strcmp(p->type, "Enumeration") == 0) {
-            fmi2Integer x = (fmi2Integer)number(value, p->name);
-            CHECK(SetInteger, (instance, &p->vr, 1, &x), 0.0);
+            int x = (int)number(value, p->name);
+            CHECK(SetInteger, set_integer, (&p->vr, 1, &x), 0.0);
         } else if (strcmp(p->type, "Boolean") == 0) {
-            fmi2Boolean x = (strcmp(value, "true") == 0 || strcmp(value, "1") == 0) ? fmi2True : fmi2False;
-            CHECK(SetBoolean, (instance, &p->vr, 1, &x), 0.0);
+            int x = strcmp(value, "true") == 0 || strcmp(value, "1") == 0;
+            CHECK(SetBoolean, set_boolean, (&p->vr, 1, &x), 0.0);
         } else {
-            fmi2String x = value;
-            CHECK(SetString, (instance, &p->vr, 1, &x), 0.0);
+            const char *x = value;
+            CHECK(SetString, set_string, (&p->vr, 1, &x), 0.0);
         }
     }
-    CHECK(EnterInitializationMode, (instance), 0.0);
-    CHECK(ExitInitializationMode, (instance), 0.0);
+    CHECK(EnterInitializationMode, enter_initialization, (), 0.0);
+    CHECK(ExitInitializationMode, exit_initialization, (), 0.0);
+}
 
-    /* the loop: outputs at t_k, inputs of t_k held over [t_k, t_k + h) */
+/* The loop: outputs at t_k, inputs of t_k held over [t_k, t_k + h). Returns the last k. */
+static long run(const Options *o, const Model *m, int *stopped) {
     printf("time");
-    for (int i = 0; i < n_out; i++) printf(",%s", out_names[i]);
+    for (int i = 0; i < m->n_out; i++) printf(",%s", m->out_names[i]);
     printf("\n");
-    long n_steps = lround(stop / step);
-    if (table_mode && n_steps > rows - 1) n_steps = rows - 1;
-    fmi2Real y[MAX_IO], u[MAX_IO];
-    fmi2Integer yi[MAX_IO];
-    fmi2Boolean yb[MAX_IO], stopped = fmi2False;
-    long k = 0;
+    long n_steps = lround(o->stop / o->step), k = 0;
+    if (o->table_mode && n_steps > m->rows - 1) n_steps = m->rows - 1;
+    double y[MAX_IO], u[MAX_IO];
+    int yi[MAX_IO], yb[MAX_IO];
+    *stopped = 0;
     for (;; k++) {
-        double t = k * step;
-        if (n_real) CHECK(GetReal, (instance, out_real_vr, (size_t)n_real, y), t);
-        if (n_int) CHECK(GetInteger, (instance, out_int_vr, (size_t)n_int, yi), t);
-        if (n_bool) CHECK(GetBoolean, (instance, out_bool_vr, (size_t)n_bool, yb), t);
-        if (!table_mode) CHECK(GetBoolean, (instance, &stopped_vr, 1, &stopped), t);
+        double t = k * o->step;
+        if (m->n_real) CHECK(GetReal, get_real, (m->real_vr, (size_t)m->n_real, y), t);
+        if (m->n_int) CHECK(GetInteger, get_integer, (m->int_vr, (size_t)m->n_int, yi), t);
+        if (m->n_bool) CHECK(GetBoolean, get_boolean, (m->bool_vr, (size_t)m->n_bool, yb), t);
+        if (!o->table_mode) CHECK(GetBoolean, get_boolean, (&m->stopped_vr, 1, stopped), t);
         printf("%.17g", t);
-        for (int i = 0, r = 0, n = 0, b = 0; i < n_out; i++) {
-            const char *type = out_vars[i].type;
+        for (int i = 0, r = 0, n = 0, b = 0; i < m->n_out; i++) {
+            const char *type = m->out_vars[i].type;
             if (strcmp(type, "Real") == 0) printf(",%.17g", y[r++]);
             else if (strcmp(type, "Boolean") == 0) printf(",%d", yb[b++] ? 1 : 0);
-            else printf(",%d", (int)yi[n++]);
+            else printf(",%d", yi[n++]);
         }
         printf("\n");
-        if (stopped || k >= n_steps) break;
-        if (table_mode)
-            for (int i = 0; i < n_in; i++) u[i] = table[k * (n_in + 1) + 1 + i];
+        if (*stopped || k >= n_steps) break;
+        if (o->table_mode)
+            for (int i = 0; i < m->n_in; i++) u[i] = m->table[k * (m->n_in + 1) + 1 + i];
         else
-            u[0] = t < t_switch ? tb0 : tb1;
-        CHECK(SetReal, (instance, in_vr, (size_t)n_in, u), t);
-        CHECK(DoStep, (instance, t, step, fmi2True), t);
+            u[0] = t < o->t_switch ? o->tb0 : o->tb1;
+        CHECK(SetReal, set_real, (m->in_vr, (size_t)m->n_in, u), t);
+        CHECK(DoStep, do_step, (t, o->step), t);
     }
+    return k;
+}
+
+int main(int argc, char **argv) {
+    static Options o;
+    static Model m;
+    if (argc < 2) usage();
+    parse_options(argc, argv, &o);
+    int code = read_model(&o, &m);
+    if (!code) code = find_variables(&o, &m);
+    if (code) return code;
+    start(&o, &m);
+    initialize(&o, &m);
+    int stopped;
+    long k = run(&o, &m, &stopped);
     fflush(stdout);
     fprintf(stderr, "fmu_host: %ld steps, %s at t = %.9g s; worst status logged: %s\n", k,
-            stopped ? "car at rest" : (table_mode ? "end of the inputs or stop time" : "stop time"), k * step,
-            status_name(worst_logged));
-    CHECK(Terminate, (instance), k * step);
-    fmu.FreeInstance(instance);
-    instance = NULL;
-    free(xml);
-    free(table);
+            stopped ? "car at rest" : (o.table_mode ? "end of the inputs or stop time" : "stop time"), k * o.step,
+            status_name(fmu, worst_logged));
+    CHECK(Terminate, terminate, (), k * o.step);
+    fmu->free_instance();
+    alive = 0;
+    free(m.xml);
+    free(m.table);
     leave(0);
 }

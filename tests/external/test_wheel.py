@@ -82,7 +82,7 @@ def test_wheel_and_sdist_carry_the_fmu_sources_and_the_ssp_templates(dist):
     assert not [n for n in names if n.startswith(("tests/", "benchmarks/", "build/"))]
     with tarfile.open(sdist) as tar:
         members = {m.split("/", 1)[1] for m in tar.getnames() if "/" in m}
-    assert {"fmus/AbsRig.py", "fmus/loader/abs_cosim_loader.c", "ssp/pid-velocity/SystemStructure.ssd",
+    assert {"fmus/AbsRig.py", "fmus/loader/interpreter.c", "ssp/pid-velocity/SystemStructure.ssd",
             "pyproject.toml"} <= members
 
 
