@@ -147,8 +147,12 @@ REFERENCE_PARAMETERS: dict[str, Parameter] = _table((
        choices=("constant", "velocity")),
     _p("constant_slip", 0.2, "1", PAPER + ", section V: lambda = 0.2", "reference slip of the constant mode",
        low=0.0, high=1.0),
-    _p("road", "dry", "", CHOSEN, "road condition of the LuGre curves of the velocity mode",
-       choices=tuple(ROAD_CONDITIONS)),
+    _p("road", "dry", "", CHOSEN, "road condition of the LuGre curves of the velocity mode; the input "
+       "road_factor multiplies its factor", choices=tuple(ROAD_CONDITIONS)),
+    _p("follow_road", True, "", CHOSEN + " (docs/MODEL.md, \"Roads that change\")",
+       "velocity mode: true, the curves of the road under the wheel at every sample (input road_factor); "
+       "false, those of the road under the wheel at the first sample, kept (a reference that cannot see "
+       "the road change, as a real ABS that must estimate it)"),
 ),)
 
 

@@ -9,8 +9,15 @@
   defaults), linearly interpolated and clamped outside 6-30 m/s (:func:`plant.friction.interpolate`);
   ``mu_peak`` = mu*(V) of the same table.
 
-The reference has no state: ``evaluate`` is a pure function of the car speed, ``commit`` does nothing
-(it exists so that every component has the same cycle).
+On a road that changes (input ``road_factor``, the road profile's output: a factor on the road
+condition ``road``), the velocity mode offers two references (docs/MODEL.md, "Roads that change"):
+``follow_road = true`` uses the peaks of the road under the wheel at every sample (it reads the road);
+``follow_road = false`` those of the road under the wheel at the first sample, kept for the whole stop
+(it cannot see the change: what a real ABS faces, which must estimate the road). Until the first
+sample is committed both read the input, so the t = 0 outputs are those of the road at t = 0.
+
+The only state is that kept road: ``evaluate`` is a pure function of the car speed and the road
+factor, ``commit`` keeps the road of the first sample.
 """
 from __future__ import annotations
 
@@ -18,7 +25,9 @@ import math
 from typing import Any, Mapping
 
 from plant import parameters as plant_parameters
-from plant.friction import FIG3_SPEEDS, IntecoPolynomial, Peak, interpolate, make_friction, peak_table
+from plant.friction import (FIG3_SPEEDS, ROAD_CONDITIONS, IntecoPolynomial, Peak, interpolate, make_friction,
+                            peak_table)
+from plant.rig import MIN_ROAD_FACTOR
 
 from .parameters import REFERENCE_PARAMETERS, resolve
 
@@ -31,10 +40,23 @@ OUTPUTS: dict[str, tuple[str, str]] = {
 }
 
 
-def velocity_table(road: str = "dry") -> list[Peak]:
-    """The peaks (lambda*, mu*) of the LuGre curves at the Fig. 3 speeds for road condition ``road``."""
-    params = plant_parameters.resolve({"friction_model": "lugre", "road": road})
-    return peak_table(make_friction(params), FIG3_SPEEDS)
+def velocity_table(road: str = "dry", factor: float = 1.0) -> list[Peak]:
+    """The peaks (lambda*, mu*) of the LuGre curves at the Fig. 3 speeds for road condition ``road``,
+    its factor multiplied by ``factor`` (computed once per road factor and kept: :data:`_TABLES`)."""
+    theta = ROAD_CONDITIONS[road] * factor
+    table = _TABLES.get(theta)
+    if table is None:
+        params = plant_parameters.resolve({"friction_model": "lugre", "road": road})
+        table = peak_table(make_friction(params).scaled(factor), FIG3_SPEEDS)
+        if len(_TABLES) >= _TABLES_KEPT:
+            _TABLES.pop(next(iter(_TABLES)))
+        _TABLES[theta] = table
+    return table
+
+
+#: Road factor -> its peak table (each costs ~30 ms; a ramp visits many factors, a step two).
+_TABLES: dict[float, list[Peak]] = {}
+_TABLES_KEPT = 512
 
 
 class Reference:
@@ -52,6 +74,9 @@ class Reference:
         p = resolve(params, REFERENCE_PARAMETERS)
         self.params = p
         self.mode = p["mode"]
+        self.follow_road = p["follow_road"]
+        self.kept_road: float | None = None       # the road factor of the first sample (follow_road false)
+        self.road_factor = 1.0
         if self.mode == "velocity":
             self.table = velocity_table(p["road"])
             first = self.table[0]
@@ -61,18 +86,27 @@ class Reference:
             self.slip_ref = p["constant_slip"]
             self.mu_peak = IntecoPolynomial().mu(self.slip_ref)
 
-    def evaluate(self, vehicle_speed: float) -> tuple[float, float]:
-        """(slip_ref, mu_peak) at car speed ``vehicle_speed`` [m/s]; NaN/inf raise ``ValueError``."""
+    def evaluate(self, vehicle_speed: float, road_factor: float = 1.0) -> tuple[float, float]:
+        """(slip_ref, mu_peak) at car speed ``vehicle_speed`` [m/s] on the road ``road_factor`` (a factor
+        on the road parameter's); NaN/inf or a factor outside [1e-5, 1] raise ``ValueError``."""
         if not math.isfinite(vehicle_speed):
             raise ValueError(f"vehicle_speed = {vehicle_speed!r} is not allowed: the reference input "
                              f"must be a finite number")
+        if not (math.isfinite(road_factor) and MIN_ROAD_FACTOR <= road_factor <= 1.0):
+            raise ValueError(f"road_factor = {road_factor!r} is not allowed: must be a finite number in "
+                             f"[{MIN_ROAD_FACTOR:g}, 1]")
+        self.road_factor = road_factor
         if self.table:
-            peak = interpolate(self.table, vehicle_speed)
+            seen = road_factor if self.follow_road or self.kept_road is None else self.kept_road
+            table = self.table if seen == 1.0 else velocity_table(self.params["road"], seen)
+            peak = interpolate(table, vehicle_speed)
             self.slip_ref, self.mu_peak = peak.slip, peak.mu
         return self.slip_ref, self.mu_peak
 
     def commit(self) -> None:
-        """No state to advance."""
+        """Keep the road of the first sample (used with ``follow_road`` false)."""
+        if self.kept_road is None:
+            self.kept_road = self.road_factor
 
     def outputs(self) -> dict[str, float]:
         """The outputs of the last ``evaluate`` by name."""

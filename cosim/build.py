@@ -73,9 +73,9 @@ class FmuRecipe:
         return files
 
 
-#: Every FMU of the project: the plant bundles ``plant``; the reference and the controllers also
-#: ``controllers`` (which reads the plant's parameter tables and friction models).
-RECIPES: dict[str, FmuRecipe] = {name: FmuRecipe(name, ("plant",) if name == registry.PLANT_FMU
+#: Every FMU of the project: the plant and the road bundle ``plant``; the reference and the controllers
+#: also ``controllers`` (which reads the plant's parameter tables and friction models).
+RECIPES: dict[str, FmuRecipe] = {name: FmuRecipe(name, ("plant",) if name in (registry.PLANT_FMU, registry.ROAD_FMU)
                                                  else ("plant", "controllers"))
                                  for name in registry.FMU_NAMES}
 

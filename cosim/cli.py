@@ -177,17 +177,10 @@ def _system_name(system: str | None, controller: str | None, reference: str | No
     """The named system that ``system`` (default gsmc-constant), ``--controller`` and ``--reference`` pick."""
     from cosim import registry
 
-    name = system or registry.DEFAULT_SYSTEM
     try:
-        c0, r0 = registry.system(name)
+        return registry.resolve(system or registry.DEFAULT_SYSTEM, controller, reference)
     except ValueError as error:
         raise UsageError(str(error)) from None
-    c, r = controller or c0, reference or r0
-    if c not in registry.CONTROLLERS:
-        raise UsageError(f"unknown controller {c!r}; choose one of {', '.join(registry.CONTROLLERS)}")
-    if r not in registry.REFERENCES:
-        raise UsageError(f"unknown reference {r!r}; choose one of {', '.join(registry.REFERENCES)}")
-    return f"{c}-{r}"
 
 
 def _prepare(system: str | None, controller: str | None, reference: str | None, quiet: bool = True):
@@ -221,7 +214,7 @@ def cmd_build(args) -> int:
         raise UsageError(f"-o {out}: not a folder")
     build_all(out / "fmus", args.names or None, force=args.force, progress=print)
     if not args.names:
-        for name in registry.SYSTEMS:
+        for name in registry.SHIPPED:
             path, built = pack(name, out / "ssp", fmu_dir=out / "fmus")
             print(f"{'packed' if built else 'up to date'}: {path}")
     return 0

@@ -1,14 +1,19 @@
-"""The paper's scenario (section V): the wiring of every system and its parameter values.
+"""The paper's scenario (section V) and the mu-jump scenarios: the wiring of every system and its
+parameter values.
 
 Every system is flat, with the components ``plant`` (AbsRig), ``reference`` (SlipReference) and
-``controller``. The wiring feeds the controller the plant's *measured* signals.
+``controller``; a mu-jump system (:data:`cosim.registry.ROAD_SYSTEMS`) adds ``road`` (RoadProfile),
+driven by the plant's distance and giving the plant and the reference the road under the wheel. The
+wiring feeds the controller the plant's *measured* signals. :func:`system` gives any shipped system.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 from controllers.parameters import REFERENCE_PARAMETERS
 from plant.parameters import PAPER
+from plant.road import Profile, Segment
 
 from . import registry
 from .master import Connection
@@ -61,3 +66,58 @@ def scenario(controller: str, reference: str) -> dict[str, dict[str, Any]]:
     ref = {"mode": reference, "constant_slip": REFERENCE_PARAMETERS["constant_slip"].value}
     ctrl = paper_values(registry.controller(controller).parameters)
     return {"plant": plant, "reference": ref, "controller": ctrl}
+
+
+#: The road's connections in a mu-jump system (added to :data:`CONNECTIONS`).
+ROAD_CONNECTIONS: tuple[Connection, ...] = (
+    Connection("plant", "distance", "road", "distance"),
+    Connection("road", "road_factor", "plant", "road_factor"),
+    Connection("road", "road_factor", "reference", "road_factor"),
+)
+
+
+@dataclass(frozen=True)
+class System:
+    """A shipped system: components (name -> FMU model identifier), connections, parameter values per
+    component and a one-line description."""
+
+    components: dict[str, str]
+    connections: tuple[Connection, ...]
+    values: dict[str, dict[str, Any]]
+    description: str
+
+
+def road_profile(road: "registry.RoadSystem") -> Profile:
+    """The road of a mu-jump system: ``before`` from the start, ``after`` from ``jump`` metres (a step)."""
+    return Profile([Segment(road.before), Segment(road.after, start=road.jump)])
+
+
+def road_scenario(road: "registry.RoadSystem") -> dict[str, dict[str, Any]]:
+    """Parameter values of a mu-jump system: the paper's scenario with the velocity reference on the
+    LuGre road family (whose peaks the reference tabulates), the plant at ``road.speed`` on a dry base
+    road (so the road factor is the surface's own), the profile, and the reference variant. The SMC
+    controllers' nominal model is the LuGre tyre on the initial surface: what they were tuned for."""
+    values = scenario(road.controller, road.reference)
+    values["plant"].update(v0=road.speed / 3.6, friction_model="lugre", road="dry")
+    values["reference"].update(road="dry", follow_road=road.follow_road)
+    values["road"] = road_profile(road).parameters()
+    if "friction_model" in registry.controller(road.controller).parameters:
+        values["controller"].update(friction_model="lugre", road=road.before)
+    return values
+
+
+def system(name: str) -> System:
+    """The shipped system ``name`` (:data:`cosim.registry.SHIPPED`; ValueError if unknown)."""
+    if name in registry.ROAD_SYSTEMS:
+        road = registry.ROAD_SYSTEMS[name]
+        label = registry.controller(road.controller).label
+        knows = "reads the road" if road.follow_road else "keeps the initial road"
+        return System({**components(road.controller), "road": registry.ROAD_FMU}, CONNECTIONS + ROAD_CONNECTIONS,
+                      road_scenario(road),
+                      f"ABS slip control on a road that changes: {label} controller, {road.before} to "
+                      f"{road.after} at {road.jump:g} m, from {road.speed} km/h, velocity reference that "
+                      f"{knows}")
+    controller, reference = registry.system(name)
+    return System(components(controller), CONNECTIONS, scenario(controller, reference),
+                  f"ABS slip control on the Inteco rig: {controller.upper()} controller, {reference} reference "
+                  f"slip (Oniz, Kayacan, Kaynak 2009, section V)")

@@ -25,11 +25,15 @@ What other engines need, side by side (docs/HOSTS.md has the measurements):
   names of earlier versions no single name covered all components. ecos 0.7.2 applies *no* set on a
   plain ``init()`` (its ``simulation::init`` applies one only when a name is given), so the name must
   be passed; the FMUs' start values are the defaults, not the scenario (noise, reference mode).
-* **String parameters.** OMSimulator imports Real, Integer and Boolean SSV values and logs "Unknown
-  ParameterBinding-type" for any other (``Values::importStartValuesHelper``). A String value equal to
-  the FMU's start value is therefore left out of the SSV: every host starts from that value anyway
-  (``friction_model = "inteco"``, ``mode = "constant"``). The velocity systems' ``mode = "velocity"``
-  differs from the start value and stays a String: OMSimulator cannot apply it (docs/HOSTS.md).
+* **No String parameters.** OMSimulator imports Real, Integer and Boolean SSV values and logs "Unknown
+  ParameterBinding-type" for any other (``Values::importStartValuesHelper``); libcosim ignores FMI
+  Enumeration variables and fails on ``ssv:Enumeration``, ecos refuses it. So every choice of our FMUs
+  (``friction_model``, ``road``, ``mode``, a road profile's surfaces) is an FMI Integer, written as
+  ``ssv:Integer`` with its code (:meth:`plant.parameters.Parameter.code`: ``mode`` 0 constant,
+  1 velocity); the SSVs hold no String. A String value equal to the FMU's start value (a foreign
+  FMU's) is still left out, since every host starts from that value anyway.
+* **Mu-jump systems** (:data:`cosim.registry.ROAD_SYSTEMS`) have a fourth component, ``road``
+  (:mod:`cosim.scenario`); everything above holds for them unchanged.
 """
 from __future__ import annotations
 
@@ -78,7 +82,7 @@ def ssd_name(system: str) -> str:
 
 def _system_name(ident: str | None) -> str | None:
     """Registry name of an SSD name (inverse of :func:`ssd_name` for the registry's systems)."""
-    for name in registry.SYSTEMS:
+    for name in registry.SHIPPED:
         if ident == ssd_name(name):
             return name
     return ident
@@ -117,10 +121,13 @@ def _ssv(name: str, values: dict[str, Any], md) -> ET.Element:
     root = ET.Element(_q("ssv", "ParameterSet"), version="1.0", name=name)
     params = ET.SubElement(root, _q("ssv", "Parameters"))
     variables = {v.name: v for v in md.modelVariables}
+    table = registry.parameter_tables().get(md.coSimulation.modelIdentifier, {})
     for var, value in values.items():
         v = variables[var]
         if v.type == "String" and value == v.start:
             continue        # OMSimulator cannot import ssv:String; the FMU starts from this value
+        if v.type == "Integer" and var in table and table[var].kind == "choice":
+            value = table[var].code(value)       # a choice by name -> its Integer (plant.parameters)
         p = ET.SubElement(params, _q("ssv", "Parameter"), name=var)
         if v.type == "Real":
             attrib = {"value": _number(value)}
@@ -146,14 +153,11 @@ def write_system(name: str, folder: Path, fmu_dir: Path = FMU_DIR) -> Path:
 
     from plant.units import UNITS
 
-    controller, reference = registry.system(name)
-    models = scenario.components(controller)
-    values = scenario.scenario(controller, reference)
+    spec = scenario.system(name)
+    models, values = spec.components, spec.values
     ident = ssd_name(name)
     root = ET.Element(_q("ssd", "SystemStructureDescription"), version="1.0", name=ident)
-    system = ET.SubElement(root, _q("ssd", "System"), name=ident, description=(
-        f"ABS slip control on the Inteco rig: {controller.upper()} controller, {reference} reference slip "
-        f"(Oniz, Kayacan, Kaynak 2009, section V)"))
+    system = ET.SubElement(root, _q("ssd", "System"), name=ident, description=spec.description)
     elements = ET.SubElement(system, _q("ssd", "Elements"))
     used_units: set[str] = set()
     for component, model in models.items():
@@ -165,7 +169,7 @@ def write_system(name: str, folder: Path, fmu_dir: Path = FMU_DIR) -> Path:
         ET.SubElement(bindings, _q("ssd", "ParameterBinding"), source=f"resources/{component}.ssv")
         _write_xml(_ssv(PARAMETER_SET, values[component], md), folder / "resources" / f"{component}.ssv")
     conns = ET.SubElement(system, _q("ssd", "Connections"))
-    for c in scenario.CONNECTIONS:
+    for c in spec.connections:
         ET.SubElement(conns, _q("ssd", "Connection"), startElement=c.source, startConnector=c.output,
                       endElement=c.target, endConnector=c.input)
     oms = ET.SubElement(ET.SubElement(system, _q("ssd", "Annotations")), _q("ssc", "Annotation"), type=OMS_ANNOTATION)
@@ -189,8 +193,8 @@ def write_system(name: str, folder: Path, fmu_dir: Path = FMU_DIR) -> Path:
 
 
 def write_all(out: Path = SSP_SOURCES, fmu_dir: Path = FMU_DIR) -> list[Path]:
-    """(Re)generate every system of :data:`cosim.registry.SYSTEMS` under ``out``."""
-    return [write_system(name, Path(out) / name, fmu_dir) for name in registry.SYSTEMS]
+    """(Re)generate every shipped system (:data:`cosim.registry.SHIPPED`) under ``out``."""
+    return [write_system(name, Path(out) / name, fmu_dir) for name in registry.SHIPPED]
 
 
 # -- validation ---------------------------------------------------------------------------------

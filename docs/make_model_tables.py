@@ -12,7 +12,8 @@ blocks (:func:`tables`) are rendered from
   tables, with the controllers that have each parameter),
 * ``reference``: :data:`controllers.parameters.REFERENCE_PARAMETERS`,
 * ``inteco``: the coefficients of :class:`plant.friction.IntecoPolynomial`,
-* ``roads``: :data:`plant.friction.ROAD_CONDITIONS`,
+* ``roads``: :data:`plant.friction.ROAD_CONDITIONS` (with each road's code),
+* ``profile``: :data:`plant.road.ROAD_PARAMETERS` (the road profile FMU),
 * ``peaks``: the velocity-dependent reference table (:func:`controllers.reference.velocity_table`)
   for every road condition, rounded to 4 decimals.
 
@@ -36,6 +37,8 @@ from controllers.parameters import CONTROLLER_PARAMETERS, REFERENCE_PARAMETERS  
 from controllers.reference import velocity_table  # noqa: E402
 from plant.friction import ROAD_CONDITIONS, IntecoPolynomial  # noqa: E402
 from plant.parameters import RIG_PARAMETERS, Parameter  # noqa: E402
+from plant.road import MAX_SEGMENTS, ROAD_PARAMETERS  # noqa: E402
+from plant.road import PARAMETERS_BY_NAME as PROFILE_PARAMETERS  # noqa: E402
 
 MODEL_MD = ROOT / "docs" / "MODEL.md"
 _BLOCK = re.compile(r"(<!-- BEGIN generated: (?P<name>[a-z]+) -->\n)(?P<body>.*?)(<!-- END generated: (?P=name) -->)",
@@ -58,6 +61,8 @@ def _number(x: float | int) -> str:
 def _value(p: Parameter) -> str:
     if p.kind == "str":
         return f'"{p.value}"'
+    if p.kind == "choice":
+        return f'"{p.value}" ({p.code(p.value)})'
     return _number(p.value)
 
 
@@ -69,6 +74,8 @@ def _range(p: Parameter) -> str:
     """The allowed values, exactly (the same rule as :meth:`Parameter.check`, unrounded)."""
     if p.kind == "str":
         return ", ".join(f'"{c}"' for c in p.choices)
+    if p.kind == "choice":
+        return ", ".join(f'"{c}" ({i})' for i, c in enumerate(p.choices))
     if p.kind == "bool":
         return "true, false"
     lo = "-inf" if p.low is None else _number(p.low)
@@ -127,7 +134,21 @@ def inteco_table() -> str:
 
 
 def road_table() -> str:
-    return _table(["road", "factor on h(vr)"], [[f'"{road}"', _number(f)] for road, f in ROAD_CONDITIONS.items()])
+    return _table(["road", "code", "factor (on h(vr) of LuGre, on mu of the Inteco curve)"],
+                  [[f'"{road}"', str(i), _number(f)] for i, (road, f) in enumerate(ROAD_CONDITIONS.items())])
+
+
+def profile_table() -> str:
+    """The road profile's parameters; the per-segment ones once, for a segment k (those of k = 2)."""
+    def generic(p: Parameter) -> Parameter:
+        text = p.description.replace("segment 2", "segment k").replace("segment 1", "segment k-1")
+        return dataclasses.replace(p, name=p.name.replace("_2", "_k"), description=text.replace("start_2", "start_k"))
+
+    rows = [p for p in ROAD_PARAMETERS if not p.name[-1].isdigit()]
+    rows += [generic(PROFILE_PARAMETERS[f"{name}_2"]) for name in ("surface", "scale", "start", "ramp")]
+    table = _table(["name", "default", "unit", "allowed", "description", "source"], _parameter_rows(rows))
+    return table + (f"\n`surface_k`, `scale_k`: k = 1 .. {MAX_SEGMENTS}; `start_k`, `ramp_k`: k = 2 .. "
+                    f"{MAX_SEGMENTS} (segment 1 lies under the wheel from the start).\n")
 
 
 def peak_table() -> str:
@@ -149,7 +170,7 @@ def peak_table() -> str:
 def tables() -> dict[str, str]:
     """Block name -> its generated Markdown."""
     return {"rig": rig_table(), "controllers": controller_table(), "reference": reference_table(),
-            "inteco": inteco_table(), "roads": road_table(), "peaks": peak_table()}
+            "inteco": inteco_table(), "roads": road_table(), "peaks": peak_table(), "profile": profile_table()}
 
 
 def render(text: str, generated: dict[str, str] | None = None) -> str:

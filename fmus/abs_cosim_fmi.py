@@ -122,7 +122,8 @@ def plant_parameter_vars(table, skip: tuple[str, ...] = ()) -> tuple[Var, ...]:
     for p in table:
         if p.name in skip:
             continue
-        start = float(p.value) if p.kind == "real" else p.value
+        # a choice is an FMI Integer, its code (plant.parameters.Parameter): no engine needs a String
+        start = float(p.value) if p.kind == "real" else p.code(p.value) if p.kind == "choice" else p.value
         text = p.description + (f" [{p.unit}]" if p.unit and p.unit != "1" else "")
         allowed = p.allowed()
         out.append(Var(p.name, "parameter", start, p.unit, f"{text}; {allowed}; source: {p.source}"))
@@ -578,9 +579,15 @@ class ReferenceSlave(SampledSlave):
         super().__init_subclass__(**kwargs)
         from controllers.reference import OUTPUTS
 
-        cls.INPUT_NAMES = ("vehicle_speed",)
+        cls.INPUT_NAMES = ("vehicle_speed", "road_factor")
         cls.VARIABLES = (Var("vehicle_speed", "input", input_starts()["vehicle_speed"], "m/s", "car speed"),
-                         *port_vars(OUTPUTS, "output"), *table_vars(cls.CORE.PARAMETERS))
+                         *port_vars(OUTPUTS, "output"), *table_vars(cls.CORE.PARAMETERS),
+                         Var("road_factor", "input", 1.0, "1", ROAD_INPUT))
+
+
+#: The road input of the plant and the reference (a road profile's ``road_factor`` output).
+ROAD_INPUT = ("road under the wheel, a factor on the road parameter's surface (1: that surface; a road "
+              "profile's road_factor); in [1e-5, 1]")
 
 
 class RigSlave(CoreSlave):
@@ -597,6 +604,8 @@ class RigSlave(CoreSlave):
                 "brake torque command; clamped to [0, brake_torque_max]; NaN is refused"),
             *port_vars(OUTPUTS, "output", booleans=("stopped",)),
             *plant_parameter_vars(RIG_PARAMETERS),
+            # last: the variables declared before it keep their value references
+            Var("road_factor", "input", 1.0, "1", ROAD_INPUT),
         )
 
     def make_core(self, params):
@@ -612,4 +621,4 @@ class RigSlave(CoreSlave):
         ns = step_size * 1e9
         whole = round(ns)
         snapped = whole >= 1 and abs(ns - whole) < 1e-3
-        self.core.step(self.brake_torque, whole / 1e9 if snapped else step_size, current_time)
+        self.core.step(self.brake_torque, whole / 1e9 if snapped else step_size, current_time, self.road_factor)

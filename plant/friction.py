@@ -10,7 +10,7 @@ are odd in the slip, so that a wheel that runs slightly faster than the road is 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Iterable, Protocol, Sequence
 
 #: Road conditions as a factor on h(vr) of the LuGre model. Dry is Canudas de Wit's passenger tyre on
@@ -37,6 +37,10 @@ class FrictionModel(Protocol):
     def fast(self):
         """A function equal to ``mu``, as fast as the model can make it."""
 
+    def scaled(self, factor: float) -> "FrictionModel":
+        """The same model on a road whose factor is ``factor`` times this one's (docs/MODEL.md,
+        "Roads that change"); ``scaled(1.0)`` is ``self``."""
+
 
 @dataclass(frozen=True)
 class IntecoPolynomial:
@@ -44,7 +48,8 @@ class IntecoPolynomial:
 
     Coefficients from Inteco's fit of measurements on the rig (its manual and simulation model; see
     docs/MODEL.md, "Friction"). Peak
-    mu = 0.3954 at lambda = 0.1875; mu(1) = 0.3992.
+    mu = 0.3954 at lambda = 0.1875; mu(1) = 0.3992. ``scale`` multiplies the whole curve: the road
+    factor of another surface than the rig's drum (1, the fit itself).
     """
 
     w1: float = -0.04240011450454
@@ -53,18 +58,26 @@ class IntecoPolynomial:
     w4: float = 0.40662691102315
     a: float = 0.00025724985785
     p: float = 2.09945271667129
+    scale: float = 1.0
 
     def mu(self, slip: float, speed: float = 0.0) -> float:
         lam = slip if slip >= 0.0 else -slip
         lp = lam ** self.p
         value = self.w4 * lp / (self.a + lp) + ((self.w3 * lam + self.w2) * lam + self.w1) * lam
+        if self.scale != 1.0:
+            value *= self.scale
         return value if slip >= 0.0 else -value
+
+    def scaled(self, factor: float) -> "IntecoPolynomial":
+        return self if factor == 1.0 else replace(self, scale=self.scale * factor)
 
     def bound(self, speed_max: float = 0.0) -> float:
         return max(abs(self.mu(i / 1000.0)) for i in range(1001))
 
     def fast(self):
         """``mu`` as a closure over local constants (the rig evaluates it ~5 times per step)."""
+        if self.scale != 1.0:
+            return self.mu
         w1, w2, w3, w4, a, p = self.w1, self.w2, self.w3, self.w4, self.a, self.p
 
         def mu(slip: float, speed: float = 0.0) -> float:
@@ -127,6 +140,9 @@ class PseudoStaticLuGre:
         """``mu`` itself (the LuGre formula is dominated by its exp and sqrt calls)."""
         return self.mu
 
+    def scaled(self, factor: float) -> "PseudoStaticLuGre":
+        return self if factor == 1.0 else replace(self, theta=self.theta * factor)
+
     def bound(self, speed_max: float) -> float:
         speeds = [speed_max * j / 20.0 for j in range(21)]
         grid = max(abs(self.mu(i / 400.0, v)) for i in range(401) for v in speeds)
@@ -185,9 +201,10 @@ FIG3_SPEEDS: tuple[float, ...] = tuple(float(v) for v in range(6, 31, 3))
 
 
 def make_friction(params: dict) -> FrictionModel:
-    """The friction model that the parameter set ``params`` selects (see ``plant.parameters``)."""
+    """The friction model that the parameter set ``params`` selects (see ``plant.parameters``): the
+    Inteco curve scaled by the road's factor, or LuGre with the road's factor on h."""
     if params["friction_model"] == "inteco":
-        return IntecoPolynomial()
+        return IntecoPolynomial().scaled(ROAD_CONDITIONS[params["road"]])
     return PseudoStaticLuGre(
         sigma0=params["sigma0"], sigma1=params["sigma1"], sigma2=params["sigma2"],
         mu_c=params["mu_c"], mu_s=params["mu_s"], v_s=params["v_s"],

@@ -24,7 +24,10 @@ class Parameter:
     """A named, documented model parameter with its allowed range.
 
     ``low``/``high`` bound the value; ``low_inclusive``/``high_inclusive`` say whether the bound
-    itself is allowed. ``choices`` lists the allowed strings of a string parameter.
+    itself is allowed. ``choices`` lists the allowed names of a choice (kind "choice"): the cores and
+    the user see the name, an FMU holds its code, the position in ``choices`` (an FMI Integer: every
+    engine we support sets Integer values from an SSV, none an Enumeration and OMSimulator no String;
+    docs/HOSTS.md). :meth:`check` takes either and returns the name; :meth:`code` gives the number.
     """
 
     name: str
@@ -41,13 +44,15 @@ class Parameter:
 
     def __post_init__(self):
         if not self.kind:
-            kind = {bool: "bool", int: "int", str: "str"}.get(type(self.value), "real")
+            kind = "choice" if self.choices else {bool: "bool", int: "int", str: "str"}.get(type(self.value), "real")
             object.__setattr__(self, "kind", kind)
 
     def allowed(self) -> str:
         """The allowed range in words, for error messages."""
         if self.kind == "str":
             return "one of " + ", ".join(repr(c) for c in self.choices)
+        if self.kind == "choice":
+            return "one of " + ", ".join(f"{c!r} ({i})" for i, c in enumerate(self.choices))
         if self.kind == "bool":
             return "true or false"
         lo = "-inf" if self.low is None else f"{self.low:g}"
@@ -58,8 +63,14 @@ class Parameter:
         what = "an integer" if self.kind == "int" else "a finite number"
         return f"{what} in {left}{lo}, {hi}{right}{unit}"
 
+    def code(self, value: Any) -> int:
+        """The FMI Integer of a choice: the position of its name (a name or a code; ValueError if neither)."""
+        return self.choices.index(self.check(value))
+
     def check(self, value: Any) -> Any:
         """Return ``value`` converted to this parameter's kind, or raise ``ValueError``."""
+        if self.kind == "choice":
+            return self._choice(value)
         if self.kind == "str":
             value = str(value)
             if value not in self.choices:
@@ -85,6 +96,19 @@ class Parameter:
         if bad:
             raise ValueError(f"{self.name} = {value!r} is out of range: must be {self.allowed()}")
         return int(number) if self.kind == "int" else number
+
+    def _choice(self, value: Any) -> str:
+        """A choice's name from its name or its code (an int, or a float or string of one)."""
+        if isinstance(value, str) and value in self.choices:
+            return value
+        try:
+            number = float(value)
+            index = int(number) if number == int(number) and not isinstance(value, bool) else -1
+        except (TypeError, ValueError, OverflowError):
+            index = -1
+        if 0 <= index < len(self.choices):
+            return self.choices[index]
+        raise ValueError(f"{self.name} = {value!r} is not allowed: must be {self.allowed()}")
 
 
 def _p(*args, **kwargs) -> Parameter:
@@ -141,8 +165,8 @@ RIG_PARAMETERS: tuple[Parameter, ...] = (
     # -- friction model
     _p("friction_model", "inteco", "", CHOSEN, "mu(lambda, V): Inteco polynomial (7) or LuGre (8)",
        choices=("inteco", "lugre")),
-    _p("road", "dry", "", CHOSEN, "road condition: scales h(vr) of the LuGre model",
-       choices=("dry", "wet", "snow", "ice")),
+    _p("road", "dry", "", CHOSEN, "road condition: its factor scales h(vr) of the LuGre model, or the whole "
+       "Inteco curve; the input road_factor multiplies it", choices=("dry", "wet", "snow", "ice")),
     _p("sigma0", 181.54, "1/m", LUGRE, "LuGre bristle stiffness", low=0.0, high=1e5),
     _p("sigma1", 0.7, "s/m", LUGRE, "LuGre bristle damping", low=0.0, low_inclusive=True, high=100.0),
     _p("sigma2", 0.0018, "s/m", LUGRE, "LuGre viscous friction", low=0.0, low_inclusive=True, high=10.0),

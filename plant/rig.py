@@ -31,6 +31,9 @@ from .friction import FrictionModel, make_friction
 RATE_STEP = 0.5
 #: Most substeps per communication step.
 MAX_SUBSTEPS = 200
+#: Smallest road factor the rig takes (LuGre divides by h, which must stay a normal number; the
+#: smallest a road profile gives is ice x its smallest scale, 4.3e-5).
+MIN_ROAD_FACTOR = 1e-5
 
 
 class Rig:
@@ -50,6 +53,9 @@ class Rig:
         p = _parameters.resolve(params)
         self.params = p
         self.friction = friction if friction is not None else make_friction(p)
+        #: the friction of the road under the wheel: ``friction`` scaled by :attr:`road_factor`
+        self.road_friction = self.friction
+        self.road_factor = 1.0
         self._mu = self.friction.fast() if hasattr(self.friction, "fast") else self.friction.mu
         self.rate_step = float(rate_step)
         self.r1, self.r2 = p["r1"], p["r2"]
@@ -120,6 +126,29 @@ class Rig:
                     (-r2 * ft - d2 * w2 - M20 * tanh(w2 / w_eps)) / J2,
                     c31 * (tb_cmd - m1) if lag else 0.0)
         return rhs
+
+    def set_road(self, factor: float) -> None:
+        """Put the wheel on a road ``factor`` times the parameters' road (1: the parameters' own).
+
+        The friction models are pseudo-static (no state of their own), so the new road acts at once:
+        mu jumps to the new curve at the current slip and speed (docs/MODEL.md, "Roads that change").
+        ``factor`` must be in [MIN_ROAD_FACTOR, 1]: mu grows with the road factor, so the check of
+        (5) made for the parameters' road covers every road the input can give.
+        """
+        if not (math.isfinite(factor) and MIN_ROAD_FACTOR <= factor <= 1.0):
+            raise ValueError(f"road_factor = {factor!r} is not allowed: must be a finite number in "
+                             f"[{MIN_ROAD_FACTOR:g}, 1] (a factor on the road of the parameters)")
+        if factor == self.road_factor:
+            return
+        self.road_factor = factor
+        self.road_friction = self.friction.scaled(factor) if hasattr(self.friction, "scaled") else self.friction
+        if factor != 1.0 and self.road_friction is self.friction:
+            raise ValueError(f"road_factor = {factor!r}: the friction model {type(self.friction).__name__} "
+                             f"cannot be scaled (it has no scaled())")
+        friction = self.road_friction
+        self._mu = friction.fast() if hasattr(friction, "fast") else friction.mu
+        self._slip_mu = self._make_slip_mu()
+        self._rhs = self._make_rhs()
 
     def slip_mu(self, w1: float, w2: float) -> tuple[float, float]:
         """Regularised slip and friction coefficient at wheel speeds ``w1``, ``w2``."""

@@ -1,6 +1,7 @@
 """The rig as a sampled system: dynamics, sensors, time and the outputs the FMU exposes.
 
-Sampling convention: the brake torque set before a step is held over that step (zero-order hold).
+Sampling convention: the brake torque and the road factor set before a step are held over that step
+(zero-order hold).
 The outputs at t_k are evaluated from the state at t_k and the torque held over the step that ended
 at t_k (at t = 0: the current input), so no output feeds through from the input directly and no
 algebraic loop can form with a controller.
@@ -54,10 +55,13 @@ class RigSystem:
         self.stopped = False
         self._evaluate(self.rig.clamp(brake_torque))
 
-    def step(self, brake_torque: float, step: float, time: float | None = None) -> None:
-        """Advance from ``time`` (default: the current time) by ``step`` [s] with ``brake_torque`` held."""
+    def step(self, brake_torque: float, step: float, time: float | None = None, road_factor: float = 1.0) -> None:
+        """Advance from ``time`` (default: the current time) by ``step`` [s] with ``brake_torque`` and
+        ``road_factor`` (the road under the wheel, a factor on the parameters' road) held."""
         if not (step > 0.0 and math.isfinite(step)):
             raise ValueError(f"step = {step!r} is not allowed: must be a finite number > 0 s")
+        self.rig.clamp(brake_torque)            # a bad torque is refused before the road changes
+        self.rig.set_road(road_factor)
         self.rig.advance(brake_torque, step)
         self.time = (self.time if time is None else time) + step
         self._evaluate(self.rig.applied_torque)

@@ -90,6 +90,13 @@ def run_fmu(path: Path, inputs: np.ndarray, outputs: Sequence[str], start_values
 
     if not Path(path).exists():
         raise CrossCheckError(f"FMU {path} not found: build the FMUs first (abs-cosim build)")
+    # an input the case does not drive (the road input of a plant on one road) keeps its start value:
+    # given as such, so that fmpy does not warn about it
+    held = {v.name: float(v.start) for v in fmpy.read_model_description(str(path)).modelVariables
+            if v.causality == "input" and v.type == "Real" and v.name not in inputs.dtype.names}
+    if held:
+        inputs = _structured({**{n: np.asarray(inputs[n]) for n in inputs.dtype.names},
+                              **{n: np.full(len(inputs), x) for n, x in held.items()}})
     return fmpy.simulate_fmu(str(path), start_time=start_time, stop_time=stop_time, output_interval=step,
                              start_values=dict(start_values), input=inputs, output=list(outputs),
                              validate=True)
@@ -143,7 +150,7 @@ def produce(case: Case, fmu_dir: Path = FMU_DIR, ssp_dir: Path | None = None,
 def _models(case: Case, ssp_dir: Path | None) -> list[str]:
     if case.kind == "fmu":
         return [case.model]
-    return list(_scenario.components(registry.SYSTEMS[case.model][0]).values())
+    return list(_scenario.system(case.model).components.values())
 
 
 def write(folder: Path, fmu_dir: Path = FMU_DIR, ssp_dir: Path | None = None,

@@ -36,6 +36,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
+from controllers.parameters import REFERENCE_PARAMETERS
+
 from .. import registry
 from .. import scenario as _scenario
 
@@ -133,6 +135,13 @@ class Case:
         return rel_tol(self)
 
 
+def _code(name: str, choice: str, table=None) -> int:
+    """The FMI Integer of a choice parameter (the start values are given as the FMU takes them)."""
+    from plant.parameters import PARAMETERS_BY_NAME
+
+    return (table or PARAMETERS_BY_NAME)[name].code(choice)
+
+
 def cases() -> list[Case]:
     """Every case, in the order they are written (systems first: they record the controllers' inputs)."""
     out = []
@@ -147,12 +156,13 @@ def cases() -> list[Case]:
     out.append(Case(f"{registry.PLANT_FMU}-options", "fmu", registry.PLANT_FMU, PLANT_OUTPUTS,
                     "the plant with every optional model on (LuGre friction on a wet road, brake lag, "
                     "encoders, seeded noise), the same brake-torque profile",
-                    start_values={"friction_model": "lugre", "road": "wet", "brake_lag": True, "encoder": True,
-                                  "noise_power": 1e-8, "seed": 7},
+                    start_values={"friction_model": _code("friction_model", "lugre"), "road": _code("road", "wet"),
+                                  "brake_lag": True, "encoder": True, "noise_power": 1e-8, "seed": 7},
                     stop_time=3.2, input_function=brake_profile, input_name="brake_torque"))
     out.append(Case(registry.REFERENCE_FMU, "fmu", registry.REFERENCE_FMU, ("slip_ref", "mu_peak"),
                     "the velocity-dependent reference slip on a speed ramp 32 -> 0 m/s",
-                    start_values={"mode": "velocity"}, stop_time=3.2, input_function=speed_ramp,
+                    start_values={"mode": _code("mode", "velocity", REFERENCE_PARAMETERS)}, stop_time=3.2,
+                    input_function=speed_ramp,
                     input_name="vehicle_speed"))
     for c in registry.CONTROLLERS.values():
         out.append(Case(c.fmu, "fmu", c.fmu, CONTROLLER_OUTPUTS,

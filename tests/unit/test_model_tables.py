@@ -53,5 +53,6 @@ def test_required_sections(make_tables):
     """The section headings other files cite."""
     headings = [line[3:] for line in MODEL_MD.read_text(encoding="utf-8").splitlines() if line.startswith("## ")]
     assert headings == ["The rig", "Parameters", "Friction", "Controllers", "Gray predictor", "Reference slip",
+                        "Roads that change",
                         "Sampling conventions", "Measurement noise and sensors",
                         "Readings where the paper is silent", "The paper's experiment"]

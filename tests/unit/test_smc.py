@@ -299,7 +299,7 @@ def test_explicit_smc_uses_its_previous_output():
 
 
 def test_equivalent_torque_reading_checked():
-    with pytest.raises(ValueError, match="equivalent_torque.*'exact', 'explicit'"):
+    with pytest.raises(ValueError, match=r"equivalent_torque.*'exact' \(0\), 'explicit' \(1\)"):
         SMC({"equivalent_torque": "implicit"})
 
 

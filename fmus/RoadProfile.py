@@ -1,0 +1,34 @@
+"""RoadProfile: the road under the wheel along the distance travelled (or time), as an FMI 2.0
+co-simulation FMU. A thin adapter over ``plant.road.Road``; only classes are imported here (see the
+pythonfmu note in ``abs_cosim_fmi``).
+
+Input ``distance`` (the plant's), outputs ``road_factor`` (to the plant and the reference) and
+``segment``, with direct feedthrough: the road at t_k is that of the distance at t_k. A profile along
+time needs no input: its outputs are brought to the new time after every step.
+"""
+from abs_cosim_fmi import SampledSlave, Var, plant_parameter_vars
+
+from plant.road import OUTPUTS, ROAD_PARAMETERS, Road
+
+
+class RoadProfile(SampledSlave):
+    DESCRIPTION = ("road profile: the surface under the wheel (dry, wet, snow, ice, scaled) along the "
+                   "distance travelled or time, steps or ramps")
+    CORE = Road
+    INPUT_NAMES = ("distance",)
+    VARIABLES = (
+        Var("distance", "input", 0.0, "m", "distance travelled by the car (the plant's distance)"),
+        Var("road_factor", "output", 1.0, "1", OUTPUTS["road_factor"][1]),
+        Var("segment", "output", 1, "", OUTPUTS["segment"][1]),
+        *plant_parameter_vars(ROAD_PARAMETERS),
+    )
+
+    def compute(self):
+        # the communication point the outputs are for: where the next step starts (0 before the first)
+        self.core.evaluate(self.distance, self._next_point or 0.0)
+
+    def do_step(self, current_time, step_size):
+        done = super().do_step(current_time, step_size)
+        if done and self.core.profile.position == "time":
+            self._refresh()
+        return done
