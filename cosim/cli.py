@@ -25,7 +25,9 @@ EXAMPLES = {
   abs-cosim run --controller smc --v0 50 -o smc.csv
   abs-cosim run gsmc-constant --param plant.noise_power=0 --param controller.H=5
   abs-cosim run build/ssp/gpid-constant.ssp --algorithm gauss-seidel
-systems: pid|gpid|smc|gsmc - constant|velocity (e.g. gsmc-constant), or a .ssp/.ssd path""",
+  abs-cosim run gsmc-dry-snow-70kmh-known --road dry:0,ice:12 --plot jump.png   # a mu-jump, onto ice at 12 m
+systems: pid|gpid|smc|gsmc - constant|velocity (e.g. gsmc-constant), the mu-jump systems
+pid|gpid|smc|gsmc - dry-snow|snow-dry - 70kmh|40kmh - known|initial (docs/SYSTEMS.md), or a .ssp/.ssd path""",
     "export": """examples:
   abs-cosim export gsmc-constant -o closed_loop.fmu     # the whole closed loop as one co-simulation FMU
   abs-cosim export build/ssp/pid-velocity.ssp -o pid.fmu
@@ -151,6 +153,20 @@ def _parse_params(items: list[str], components: list[str]) -> dict[str, dict[str
     return out
 
 
+def _with_road(text: str, system, params: dict) -> dict:
+    """``params`` with the road profile of ``--road`` (an explicit ``--param`` still wins)."""
+    from fmpy import read_model_description
+
+    from cosim.scenario import road_values
+
+    models = {c: read_model_description(str(p)).coSimulation.modelIdentifier for c, p in system.components.items()}
+    try:
+        road = road_values(text, models)
+    except ValueError as error:
+        raise UsageError(str(error)) from None
+    return {c: {**road.get(c, {}), **params.get(c, {})} for c in {*road, *params}}
+
+
 class _Progress:
     """A one-line progress bar on stderr (only when stderr is a terminal)."""
 
@@ -235,6 +251,8 @@ def cmd_run(args) -> int:
         raise UsageError(f"--v0 {args.v0!r} is not allowed: the initial speed must be in [0, 360] km/h")
     with _prepare(args.system, args.controller, args.reference) as system:
         params = _parse_params(args.param, list(system.components))
+        if args.road:
+            params = _with_road(args.road, system, params)
         if args.v0 is not None:
             params.setdefault("plant", {})["v0"] = args.v0 / 3.6
         if args.seed is not None:
@@ -462,6 +480,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--param", action="append", default=[], metavar="COMP.VAR=VALUE",
                    help="set a parameter, e.g. plant.noise_power=0 (repeatable)")
     p.add_argument("--seed", type=int, help="seed of the measurement noise")
+    p.add_argument("--road", metavar="PROFILE", help="the road of a mu-jump system: SURFACE[*SCALE]:START[+RAMP],... "
+                   "with surfaces dry, wet, snow, ice, positions in m (or s), e.g. dry:0,ice:12 or snow:0,dry:8+2; "
+                   "an SMC controller's nominal road becomes the first surface")
     p.add_argument("--stop-time", type=float, help="[s] upper bound of the run (default: the SSD's, 10 s); "
                    "the run ends when the car stops")
     p.add_argument("--step", type=float, help="[s] communication step (default: the SSD's, 1 ms)")

@@ -121,3 +121,21 @@ def system(name: str) -> System:
     return System(components(controller), CONNECTIONS, scenario(controller, reference),
                   f"ABS slip control on the Inteco rig: {controller.upper()} controller, {reference} reference "
                   f"slip (Oniz, Kayacan, Kaynak 2009, section V)")
+
+
+def road_values(text: str, components: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """The parameter values that put a mu-jump system on the road ``text`` (``dry:0,ice:12``, see
+    :func:`plant.road.parse`): the profile, and a controller with a nominal friction model (SMC, GSMC)
+    tuned for its first surface, as in the shipped systems. ValueError for a bad profile or a system
+    without a ``road`` component."""
+    from plant.road import parse
+
+    if "road" not in components:
+        raise ValueError(f"--road {text}: the system has no road component (components: {', '.join(components)}); "
+                         f"run a mu-jump system, e.g. {next(iter(registry.ROAD_SYSTEMS))}")
+    profile = parse(text)
+    out: dict[str, dict[str, Any]] = {"road": profile.parameters()}
+    nominal = registry.parameter_tables().get(components.get("controller", ""), {})
+    if "road" in nominal:
+        out["controller"] = {"road": profile.segments[0].surface}
+    return out

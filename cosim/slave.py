@@ -14,7 +14,7 @@ from typing import Any, Iterable, Mapping, Sequence
 from . import interrupts
 from .contract import Getter, Setter, Stepper
 from .files import unpack_folder
-from .values import Variable, convert
+from .values import Variable, convert, variables
 
 #: True once this process has loaded a pythonfmu FMU (see :func:`exit_process`).
 _loaded = False
@@ -88,12 +88,7 @@ class FmuSlave:
             raise ValueError(f"{instance_name}: {path} is not a valid FMU: {why}") from None
         if self.md.coSimulation is None:
             raise ValueError(f"{instance_name}: {path} is not a co-simulation FMU")
-        self.variables: dict[str, Variable] = {
-            v.name: Variable(v.name, v.valueReference, v.type, v.causality, v.variability,
-                             getattr(v, "unit", None) or (v.declaredType.unit if v.declaredType else None),
-                             v.start)
-            for v in self.md.modelVariables
-        }
+        self.variables: dict[str, Variable] = variables(self.md)
         # an ASCII path whatever the instance name and TMPDIR: pythonfmu cannot load an FMU unpacked
         # under a non-ASCII folder (cosim.files.unpack_folder)
         self._dir = unpack_folder(instance_name)

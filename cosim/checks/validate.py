@@ -66,7 +66,7 @@ def run_problems(system, descriptions: Mapping[str, Any], components: Mapping[st
     import math
 
     from ..master import ConfigurationError, dependency_order
-    from ..values import convert
+    from ..values import convert, variables
     from ..wiring import feedthrough
 
     problems = []
@@ -75,10 +75,11 @@ def run_problems(system, descriptions: Mapping[str, Any], components: Mapping[st
     except ConfigurationError as error:
         problems.append(str(error))
     for comp, values in system.parameters.items():
+        typed = variables(descriptions[comp])      # with the names of the choices
         for name, value in values.items():
             var = components[comp][name]
             try:
-                number = convert(var, value)
+                number = convert(typed[name], value)
             except ValueError as error:
                 problems.append(f"parameter {comp}.{error}")
                 continue

@@ -63,24 +63,13 @@ def _read_system(name: str, fmu_dir: Path):
     from ..paths import SSP_SOURCES
     from ..ssp import read_system
 
-    if name in registry.SYSTEMS:
+    if name in registry.SHIPPED:
         build_all(fmu_dir)
         return read_system(SSP_SOURCES / name, fmu_dir=fmu_dir)
     if name.endswith((".ssp", ".ssd")) or Path(name).is_dir():
         return read_system(name)
-    raise SpecError(f"unknown system {name!r}; known: {', '.join(registry.SYSTEMS)} (or an .ssp/.ssd path)")
-
-
-def parameter_tables() -> dict[str, dict]:
-    """FMU model identifier -> parameter table of this project's FMUs (the allowed ranges)."""
-    from controllers.parameters import REFERENCE_PARAMETERS
-    from plant.parameters import PARAMETERS_BY_NAME
-
-    from .. import registry
-
-    tables = {registry.PLANT_FMU: PARAMETERS_BY_NAME, registry.REFERENCE_FMU: REFERENCE_PARAMETERS}
-    tables.update({c.fmu: c.parameters for c in registry.CONTROLLERS.values()})
-    return tables
+    raise SpecError(f"unknown system {name!r}; known: {', '.join(registry.SYSTEMS)}, the mu-jump systems "
+                    f"such as {next(iter(registry.ROAD_SYSTEMS))} (or an .ssp/.ssd path)")
 
 
 class _Checker:
@@ -89,7 +78,8 @@ class _Checker:
     def __init__(self, label: str, system):
         from fmpy import read_model_description
 
-        from ..values import Variable
+        from ..registry import parameter_tables
+        from ..values import Variable, variables
 
         self.label = label
         self.variables: dict[str, dict[str, Variable]] = {}
@@ -97,8 +87,7 @@ class _Checker:
         tables = parameter_tables()
         for comp, path in system.components.items():
             md = read_model_description(str(path))
-            self.variables[comp] = {v.name: Variable(v.name, v.valueReference, v.type, v.causality,
-                                                     v.variability, None, v.start) for v in md.modelVariables}
+            self.variables[comp] = variables(md)
             model = md.coSimulation.modelIdentifier if md.coSimulation else None
             self.tables[comp] = tables.get(model, {})
 
