@@ -195,3 +195,103 @@ def tracking_metrics(data: np.ndarray, band: float = SETTLING_BAND) -> dict[str,
         out["error_p90"] = float(np.percentile(np.abs(ea[after]), 90.0))
     out["max_slip_active"] = float(slip[idx].max())
     return out
+
+
+# -- roads that change (the mu-jump tests; docs/MODEL.md, "Roads that change") -------------------
+#: A wheel counts as locked while its true slip is at least LOCK_SLIP and the car is faster than
+#: JUMP_END_SPEED (below it the ABS is off by design and a full brake may lock the wheel).
+LOCK_SLIP = 0.9
+#: End of the measured stop [m/s]: where the controllers switch the ABS off (controllers.switch), also
+#: the end of the ideal stop (cosim.engines.ideal.END_SPEED).
+JUMP_END_SPEED = 3.0
+#: The slip has recovered after a change once |slip - slip_ref| <= SETTLING_BAND has held this long [s].
+RECOVERY_HOLD = 0.05
+#: Metrics of :func:`jump_metrics`: name -> (label, unit, format).
+JUMP_COLUMNS: dict[str, tuple[str, str, str]] = {
+    "lock_time": (f"wheel locked (slip >= {LOCK_SLIP:g} above {JUMP_END_SPEED:g} m/s)", "s", "{:.3f}"),
+    "change_speed": ("car speed at the change", "m/s", "{:.2f}"),
+    "peak_slip_after": ("peak slip after the change", "-", "{:.3f}"),
+    "recovery_time": (f"time to recover ±{SETTLING_BAND} after the change", "s", "{:.3f}"),
+    "decel_before": ("mean deceleration before the change", "m/s2", "{:.2f}"),
+    "decel_after": (f"mean deceleration after it (to {JUMP_END_SPEED:g} m/s)", "m/s2", "{:.2f}"),
+    "distance": (f"distance to {JUMP_END_SPEED:g} m/s", "m", "{:.3f}"),
+    "utilisation": ("adhesion utilisation (ideal distance / distance)", "-", "{:.3f}"),
+    "utilisation_before": ("utilisation before the change (deceleration / ideal's)", "-", "{:.3f}"),
+    "utilisation_after": ("utilisation after the change (deceleration / ideal's)", "-", "{:.3f}"),
+}
+
+
+def change_row(data: np.ndarray) -> int | None:
+    """The first row whose road segment differs from the first row's (the plant brakes on the new road
+    from that row's step on), or None: a run without a ``road`` component or without a change."""
+    if "road.segment" not in (data.dtype.names or ()):
+        return None
+    moved = np.flatnonzero(data["road.segment"] != data["road.segment"][0])
+    return int(moved[0]) if len(moved) else None
+
+
+def _recovery(t: np.ndarray, e: np.ndarray, start: int, end: int, band: float) -> float:
+    """Time from row ``start`` to the first row after which |e| <= band holds for RECOVERY_HOLD (or up
+    to row ``end``); NaN if never."""
+    inside = np.abs(e[start:end + 1]) <= band
+    run_start = None
+    for i, ok in enumerate(inside):
+        k = start + i
+        if not ok:
+            run_start = None
+            continue
+        if run_start is None:
+            run_start = k
+        if t[k] - t[run_start] >= RECOVERY_HOLD - 1e-12 or k == end:
+            return float(t[run_start] - t[start])
+    return math.nan
+
+
+def _phase_decelerations(t0: float, v0: float, tc: float, vc: float, t1: float, v1: float) -> tuple[float, float]:
+    before = (v0 - vc) / (tc - t0) if tc > t0 else math.nan
+    after = (vc - v1) / (t1 - tc) if t1 > tc else math.nan
+    return before, after
+
+
+def jump_metrics(data: np.ndarray, ideal=None, band: float = SETTLING_BAND,
+                 end_speed: float = JUMP_END_SPEED) -> dict[str, float]:
+    """The mu-jump metrics of :data:`JUMP_COLUMNS` of one run (true slip; the first road change).
+
+    * lock_time: time with slip >= LOCK_SLIP while the car is faster than ``end_speed`` (0: no lock);
+    * change_speed: the car's speed at :func:`change_row`;
+    * peak_slip_after: the largest slip from the change until the car is at ``end_speed``;
+    * recovery_time: from the change to the first row from which |slip - slip_ref| <= ``band`` holds
+      for RECOVERY_HOLD (NaN: never, before ``end_speed``);
+    * decel_before, decel_after: the mean deceleration (speed lost / time) from the start to the
+      change and from the change to ``end_speed``;
+    * distance: the distance to ``end_speed``;
+    * with ``ideal`` (a :class:`cosim.engines.ideal.IdealStop` of the same plant and road):
+      utilisation = the ideal's distance to ``end_speed`` / this run's (1: the ideal stop; it is the
+      adhesion utilisation of the whole stop), and per phase the mean deceleration over the ideal's
+      in the same phase (the ideal crosses the change at the same place, at another time).
+
+    A run without a change gets NaN for every per-change metric; without ``ideal``, NaN utilisation.
+    """
+    out = dict.fromkeys(JUMP_COLUMNS, math.nan)
+    t, v, slip = data["time"], data["plant.vehicle_speed"], data["plant.slip"]
+    fast = np.flatnonzero(v <= end_speed)
+    end = int(fast[0]) if len(fast) else len(data) - 1
+    step = float(t[1] - t[0]) if len(t) > 1 else 0.0
+    out["lock_time"] = float(np.count_nonzero(slip[:end] >= LOCK_SLIP) * step)
+    if len(fast):
+        out["distance"] = float(data["plant.distance"][end])
+    k = change_row(data)
+    if k is not None and k < end:
+        out["change_speed"] = float(v[k])
+        out["peak_slip_after"] = float(slip[k:end + 1].max())
+        out["recovery_time"] = _recovery(t, slip - data["reference.slip_ref"], k, end, band)
+        out["decel_before"], out["decel_after"] = _phase_decelerations(t[0], v[0], t[k], v[k], t[end], v[end])
+    if ideal is not None and len(fast):
+        out["utilisation"] = ideal.stop_distance / out["distance"]
+        if k is not None and k < end:
+            tc = ideal.time_at_distance(float(data["plant.distance"][k]))
+            before, after = _phase_decelerations(ideal.time[0], ideal.speed[0], tc, ideal.speed_at_time(tc),
+                                                 ideal.stop_time, ideal.end_speed)
+            out["utilisation_before"] = out["decel_before"] / before
+            out["utilisation_after"] = out["decel_after"] / after
+    return out

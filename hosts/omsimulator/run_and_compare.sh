@@ -14,8 +14,10 @@
 #            (a pythonfmu binary needs them in a process without Python)
 #   SSPS     a folder with the .ssp files to use instead of building them into WORKDIR
 #   STOP     stop time [s] given to OMSimulator (default 10, the systems' own; its command line would use 1)
-# Three runs per system: A = command line, B = Python package, C = Python package with
-# run_ssp.py --string-workaround. Exit code: the number of systems for which neither A nor B gives our
+#   ONLY     system names to run (space-separated; default: every shipped system, cosim.registry.SHIPPED)
+# Runs per system: A = command line, B = Python package, and C = Python package with
+# run_ssp.py --string-workaround for a system whose SSVs bind an ssv:String (none of ours since every
+# choice is an Integer). Exit code: the number of systems for which neither A nor B gives our
 # Gauss-Seidel result (max |difference| <= 1e-12 over the common times).
 set -uo pipefail
 
@@ -35,11 +37,12 @@ fi
 FMU_ENV=${FMU_ENV:-none}
 STOP=${STOP:-10}
 TOL=1e-12
-SYSTEMS=(pid-constant pid-velocity gpid-constant gpid-velocity smc-constant smc-velocity gsmc-constant gsmc-velocity)
 cd "$ROOT"
 CALLER_PYTHONPATH=${PYTHONPATH-}
 py() { PYTHONPATH="$ROOT${CALLER_PYTHONPATH:+:$CALLER_PYTHONPATH}" "$PYTHON" "$@"; }
 compare() { py hosts/compare_csv.py "$@"; }
+# shellcheck disable=SC2207
+SYSTEMS=(${ONLY:-$(py -c "from cosim import registry; print(*registry.SHIPPED)")})
 
 echo "OMSimulator: $("$OMS" --version 2>&1 | head -n 1)"
 echo "Python package: ${OMS_PYDIR:-(not found: runs B and C skipped)}"
@@ -94,7 +97,9 @@ for s in "${SYSTEMS[@]}"; do
   echo "   A command line:         exit $rcA"; messages "$WORK/A/$s.log"
   rcB=-; rcC=-
   if [ -n "${OMS_PYDIR:-}" ]; then
-    for run in B C; do
+    runs=(B)
+    py -c "import sys; sys.path.insert(0, 'hosts/omsimulator'); import run_ssp; sys.exit(not run_ssp.ssv_strings(sys.argv[1]))" "$ssp" && runs+=(C)
+    for run in "${runs[@]}"; do
       extra=(); [ $run = C ] && extra=(--string-workaround)
       (cd "$WORK/$run" && PYTHONPATH="$OMS_PYDIR" LD_LIBRARY_PATH="$OMS_PYDIR${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}" \
          timeout 900 "$PYTHON" "$ROOT/hosts/omsimulator/run_ssp.py" "$ssp" --stop-time "$STOP" -o "$s.mat" \
@@ -108,7 +113,7 @@ for s in "${SYSTEMS[@]}"; do
   dA=$(against "$WORK/A/$s.mat" "$PREFIX_A" "$WORK/ref/$s.csv")
   dB=$(against "$WORK/B/$s.mat" "$PREFIX_B" "$WORK/ref/$s.csv")
   dC=$(against "$WORK/C/$s.mat" "$PREFIX_B" "$WORK/ref/$s.csv")
-  rows+=("$(printf '%-14s %6s %10s %6s %10s %6s %10s' "$s" "$rcA" "$dA" "$rcB" "$dB" "$rcC" "$dC")")
+  rows+=("$(printf '%-28s %6s %10s %6s %10s %6s %10s' "$s" "$rcA" "$dA" "$rcB" "$dB" "$rcC" "$dC")")
   ok=0
   for d in "$dA" "$dB"; do
     awk -v d="$d" -v t="$TOL" 'BEGIN{exit !(d != "-" && d != "?" && d + 0 <= t + 0)}' && ok=1
@@ -118,7 +123,7 @@ done
 
 echo
 echo "max |OMSimulator - abs-cosim run --algorithm gauss-seidel| over the common times (- = no result)"
-printf '%-14s %6s %10s %6s %10s %6s %10s\n' system "A exit" "A diff" "B exit" "B diff" "C exit" "C diff"
+printf '%-28s %6s %10s %6s %10s %6s %10s\n' system "A exit" "A diff" "B exit" "B diff" "C exit" "C diff"
 printf '%s\n' "${rows[@]}"
 echo "systems without an exact result from the unchanged file (A or B): $failed"
 exit $failed

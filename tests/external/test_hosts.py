@@ -97,7 +97,7 @@ def test_ecos_applies_every_ssv_value_of_the_one_parameter_set(ecos_engine, pack
             assert result.parameters[comp][var] == value, (comp, var)
     # values that differ from the FMUs' start values, so a dropped set shows
     assert result.parameters["plant"]["noise_power"] == 1e-8
-    assert result.parameters["reference"]["mode"] == ("velocity" if name.endswith("velocity") else "constant")
+    assert result.parameters["reference"]["mode"] == (1 if name.endswith("velocity") else 0)   # the codes
 
 
 @pytest.mark.parametrize("name", SYSTEMS)

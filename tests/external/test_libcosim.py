@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from controllers.parameters import REFERENCE_PARAMETERS
 from cosim.checks import engines
 from cosim.engines import libcosim
 from cosim import registry, scenario
@@ -77,8 +78,9 @@ def test_libcosim_applies_the_ssv_parameters(packed, name):
     # values that differ from the FMUs' start values, so a dropped binding would show
     assert applied["plant"]["noise_power"] == 1e-8                  # start 0
     assert applied["plant"]["v0"] == 70.0 / 3.6                     # start 19.44444444444445 (rounded)
-    assert applied["plant"]["friction_model"] == "inteco"
-    assert applied["reference"]["mode"] == registry.SYSTEMS[name][1]  # start "constant"
+    assert applied["plant"]["friction_model"] == 0                   # "inteco": choices are Integers
+    modes = REFERENCE_PARAMETERS["mode"].choices
+    assert modes[applied["reference"]["mode"]] == registry.SYSTEMS[name][1]  # start 0, "constant"
     assert applied["controller"]["Ts"] == scenario.STEP
 
 
@@ -90,7 +92,7 @@ def test_ssv_values_differ_from_the_fmu_start_values(fmus):
     assert float(start["noise_power"]) == 0.0
     assert float(start["v0"]) != 70.0 / 3.6
     ref = {v.name: v.start for v in read_model_description(str(fmus["SlipReference"])).modelVariables}
-    assert ref["mode"] == "constant"
+    assert int(ref["mode"]) == REFERENCE_PARAMETERS["mode"].code("constant") == 0
 
 
 @pytest.mark.parametrize("name", NAMES)

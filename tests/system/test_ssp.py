@@ -4,7 +4,9 @@ Expected values: the committed files are compared with what ``cosim.ssp.write_al
 from the freshly built FMUs (so the SSDs cannot drift from the FMUs' variables and units, nor the SSVs
 from ``cosim.scenario.scenario``); the schema is the SSP 1.0 XSD that fmpy ships; units are the FMUs'
 declared units; the step is the paper's 1 ms sampling period; a braking run from 70 km/h stops the
-car (the paper's stopping distances are 10-20 m; 10-40 m is the plausibility band).
+car (the paper's stopping distances are 10-20 m; 10-40 m is the plausibility band). The mu-jump
+systems (cosim.registry.ROAD_SYSTEMS) are checked like the paper's; tests/system/test_road_systems.py
+runs them.
 """
 import math
 import zipfile
@@ -18,15 +20,18 @@ from cosim import registry, scenario
 from cosim.run import simulate
 
 ROOT = Path(__file__).resolve().parents[2]
-NAMES = list(registry.SYSTEMS)
+NAMES = list(registry.SHIPPED)
+PAPER = list(registry.SYSTEMS)
 
 
 def files_of(folder: Path) -> dict[str, bytes]:
     return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
-def test_eight_systems_are_committed():
-    assert len(NAMES) == 8
+def test_every_shipped_system_is_committed():
+    """The paper's eight and the 32 mu-jump systems (4 controllers x 2 transitions x 2 speeds x 2
+    reference variants)."""
+    assert len(PAPER) == 8 and len(registry.ROAD_SYSTEMS) == 32 and len(NAMES) == 40
     assert sorted(p.name for p in ssp.SSP_SOURCES.iterdir() if p.is_dir()) == sorted(NAMES)
 
 
@@ -95,35 +100,30 @@ def test_osp_step_annotation_reads_back_as_1ms(name):
 
 
 def test_read_system_gives_the_scenario_and_the_wiring(fmus):
-    """The SSVs read back as cosim.scenario.scenario (the SSV bytes are checked above; this checks the
-    reader) and the connections as cosim.scenario.CONNECTIONS. A String value equal to the FMU's start
-    value is left out of the SSV (OMSimulator cannot import ssv:String; cosim/ssp.py): the FMU's start
-    values completed by the SSV give the scenario, and only such Strings are missing."""
-    from fmpy import read_model_description
-
-    for name, (controller, reference) in registry.SYSTEMS.items():
+    """The SSVs read back as cosim.scenario.system's values (the SSV bytes are checked above; this checks
+    the reader), every choice as its code (the FMU's Integer), and the connections and components as
+    the scenario's. Nothing is left out of an SSV: no value is a String (OMSimulator imports none)."""
+    for name in NAMES:
         system = ssp.read_system(ssp.SSP_SOURCES / name)
-        expected = scenario.scenario(controller, reference)
-        for comp, values in expected.items():
-            md = read_model_description(str(system.components[comp]))
-            variables = {v.name: v for v in md.modelVariables}
-            missing = {k: v for k, v in values.items() if k not in system.parameters[comp]}
-            assert all(variables[k].type == "String" and variables[k].start == v for k, v in missing.items()), \
-                (name, comp, missing)
-            assert {**missing, **system.parameters[comp]} == values, (name, comp)
+        spec = scenario.system(name)
+        tables = registry.parameter_tables()
+        for comp, values in spec.values.items():
+            table = tables[spec.components[comp]]
+            coded = {k: table[k].code(v) if table[k].kind == "choice" else v for k, v in values.items()}
+            assert system.parameters[comp] == coded, (name, comp)
         assert system.name == name              # the SSD's identifier name maps back to the registry name
-        assert system.connections == list(scenario.CONNECTIONS), name
-        assert sorted(system.components) == ["controller", "plant", "reference"]
+        assert system.connections == list(spec.connections), name
+        assert sorted(system.components) == sorted(spec.components)
 
 
 @pytest.fixture(scope="module")
 def packed(fmus):
-    """Every system packed as ``abs-cosim build`` does, into build/ssp/ (skipped when up to date)."""
+    """The paper's systems packed as ``abs-cosim build`` does, into build/ssp/ (skipped when up to date)."""
     out = ROOT / "build" / "ssp"
-    return {name: ssp.pack(name, out, fmu_dir=fmus["AbsRig"].parent)[0] for name in NAMES}
+    return {name: ssp.pack(name, out, fmu_dir=fmus["AbsRig"].parent)[0] for name in PAPER}
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", PAPER)
 def test_each_system_runs_from_its_packed_ssp_and_stops_the_car(packed, fmus, name):
     path = packed[name]
     with zipfile.ZipFile(path) as zf:
@@ -198,13 +198,16 @@ def test_every_ssv_is_the_one_parameter_set(name):
         assert ET.parse(ssv).getroot().get("name") == ssp.PARAMETER_SET == "scenario", ssv
 
 
-def test_only_the_velocity_mode_is_left_as_a_string():
-    """OMSimulator imports no ssv:String: the only one left is reference.mode = velocity (it differs from
-    the FMU's start value "constant"); docs/HOSTS.md says what OMSimulator does with it."""
-    strings = {}
+def test_no_ssv_holds_a_string():
+    """OMSimulator imports no ssv:String (docs/HOSTS.md): every choice is an ssv:Integer (its code), so
+    no value of any shipped system is lost there; the velocity systems' reference.mode is 1."""
+    strings, modes = [], {}
     for name in NAMES:
         for ssv in (ssp.SSP_SOURCES / name / "resources").glob("*.ssv"):
             for p in ET.parse(ssv).getroot().iter(f"{{{ssp.NS['ssv']}}}Parameter"):
                 if p.find("ssv:String", ssp.NS) is not None:
-                    strings.setdefault(name, []).append((ssv.stem, p.get("name"), p.find("ssv:String", ssp.NS).get("value")))
-    assert strings == {name: [("reference", "mode", "velocity")] for name in NAMES if name.endswith("-velocity")}
+                    strings.append((name, ssv.stem, p.get("name")))
+                if ssv.stem == "reference" and p.get("name") == "mode":
+                    modes[name] = p.find("ssv:Integer", ssp.NS).get("value")
+    assert strings == []
+    assert modes == {name: "0" if name.endswith("-constant") else "1" for name in NAMES}
