@@ -38,7 +38,7 @@ def variables(model_description: Any) -> dict[str, Variable]:
     from .registry import parameter_tables
 
     cs = model_description.coSimulation
-    table = parameter_tables().get(cs.modelIdentifier if cs is not None else None, {})
+    table = parameter_tables().get(cs.modelIdentifier, {}) if cs is not None else {}
     out = {}
     for v in model_description.modelVariables:
         p = table.get(v.name)

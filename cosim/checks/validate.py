@@ -66,7 +66,8 @@ def run_problems(system, descriptions: Mapping[str, Any], components: Mapping[st
     import math
 
     from ..master import ConfigurationError, dependency_order
-    from ..values import convert, variables
+    from ..values import convert
+    from ..values import variables as typed_variables
     from ..wiring import feedthrough
 
     problems = []
@@ -75,7 +76,7 @@ def run_problems(system, descriptions: Mapping[str, Any], components: Mapping[st
     except ConfigurationError as error:
         problems.append(str(error))
     for comp, values in system.parameters.items():
-        typed = variables(descriptions[comp])      # with the names of the choices
+        typed = typed_variables(descriptions[comp])      # with the names of the choices
         for name, value in values.items():
             var = components[comp][name]
             try:
