@@ -54,6 +54,10 @@ def velocity_table(road: str = "dry", factor: float = 1.0) -> list[Peak]:
     return table
 
 
+#: Largest road factor the reference takes. A road profile gives at most 1, but a host may probe a
+#: feedthrough input a little beyond: OMSimulator's initialization solves its algebraic loop by finite
+#: differences and sets road_factor = 1 + 1.5e-8 (measured); refused, that was an error line in its log.
+MAX_ROAD_FACTOR = 2.0
 #: Road factor -> its peak table (each costs ~30 ms; a ramp visits many factors, a step two).
 _TABLES: dict[float, list[Peak]] = {}
 _TABLES_KEPT = 512
@@ -88,13 +92,14 @@ class Reference:
 
     def evaluate(self, vehicle_speed: float, road_factor: float = 1.0) -> tuple[float, float]:
         """(slip_ref, mu_peak) at car speed ``vehicle_speed`` [m/s] on the road ``road_factor`` (a factor
-        on the road parameter's); NaN/inf or a factor outside [1e-5, 1] raise ``ValueError``."""
+        on the road parameter's); NaN/inf or a factor outside [1e-5, :data:`MAX_ROAD_FACTOR`] raise
+        ``ValueError``."""
         if not math.isfinite(vehicle_speed):
             raise ValueError(f"vehicle_speed = {vehicle_speed!r} is not allowed: the reference input "
                              f"must be a finite number")
-        if not (math.isfinite(road_factor) and MIN_ROAD_FACTOR <= road_factor <= 1.0):
+        if not (math.isfinite(road_factor) and MIN_ROAD_FACTOR <= road_factor <= MAX_ROAD_FACTOR):
             raise ValueError(f"road_factor = {road_factor!r} is not allowed: must be a finite number in "
-                             f"[{MIN_ROAD_FACTOR:g}, 1]")
+                             f"[{MIN_ROAD_FACTOR:g}, {MAX_ROAD_FACTOR:g}]")
         self.road_factor = road_factor
         if self.table:
             seen = road_factor if self.follow_road or self.kept_road is None else self.kept_road

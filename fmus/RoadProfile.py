@@ -24,7 +24,8 @@ class RoadProfile(SampledSlave):
     )
 
     def compute(self):
-        # the communication point the outputs are for: where the next step starts (0 before the first)
+        # the communication point the outputs are for: where the previous step ended, t_(k-1) + h in
+        # doubles (0 before the first step); the host's own t_k arrives only with the next step
         self.core.evaluate(self.distance, self._next_point or 0.0)
 
     def do_step(self, current_time, step_size):

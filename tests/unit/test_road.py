@@ -218,6 +218,16 @@ def test_constant_reference_ignores_the_road_but_checks_it():
     assert ref.evaluate(10.0, 0.043) == Reference().evaluate(10.0)
     with pytest.raises(ValueError, match="road_factor = nan"):
         ref.evaluate(10.0, math.nan)
+    with pytest.raises(ValueError, match=r"road_factor = 2.5 is not allowed: must be a finite number in \[1e-05, 2\]"):
+        ref.evaluate(10.0, 2.5)
+
+
+def test_reference_takes_a_host_probing_just_above_the_dry_road():
+    """OMSimulator's initialization perturbs the feedthrough input to 1 + 1.5e-8 (its algebraic loop):
+    a valid value for the reference, whose table at it is within 1e-7 of the dry road's."""
+    probed = Reference({"mode": "velocity"}).evaluate(15.0, 1.0000000149011612)
+    dry = Reference({"mode": "velocity"}).evaluate(15.0, 1.0)
+    assert probed == pytest.approx(dry, rel=1e-7) and probed != dry
 
 
 def test_segment_defaults_are_a_dry_road():
