@@ -52,6 +52,8 @@ SYSTEM_EXTRA = {"pid": (), "gpid": ("controller.slip_predicted",), "smc": ("cont
 #: Controller inputs -> the closed-loop column that drives them (cosim.scenario.CONNECTIONS).
 CONTROLLER_INPUTS = {c.input: f"{c.source}.{c.output}" for c in _scenario.CONNECTIONS if c.target == "controller"}
 CONTROLLER_OUTPUTS = ("brake_torque", "abs_active", "slip_predicted", "sliding_variable")
+#: The road's signal, stored as the tenth of a mu-jump system's (in place of the controller's own).
+ROAD_SIGNALS = ("road.road_factor",)
 PLANT_OUTPUTS = ("omega1", "omega2", "slip", "slip_measured", "friction_coefficient", "normal_force",
                  "friction_force", "brake_torque_applied", "distance", "stopped")
 
@@ -60,7 +62,7 @@ PLANT_OUTPUTS = ("omega1", "omega2", "slip", "slip_measured", "friction_coeffici
 # model (4 functions; not pow, not another evaluation order) is not worth trusting, and 1e-9 of a
 # range is still far below any physical effect. Measured worst cases (largest over the stored
 # signals, 6 runs with random 1-ulp errors in tanh/exp/expm1/sqrt): AbsRig 1.9e-13 (both cases), the
-# controllers driven alone <= 5.3e-14, SlipReference 7.5e-8 (the golden-section search of the
+# controllers driven alone <= 5.3e-14, RoadProfile 0 (no libm call), SlipReference 7.5e-8 (the golden-section search of the
 # lambda*(V) table ends within ~1e-8, so its last digits follow the round-off), constant-reference
 # systems <= 6.0e-10, velocity-reference systems: SMC and GSMC 1.5e-7, PID 1.1e-6, GPID 4.4e-5 (the
 # table's last digits amplified by the loop gain: Kp = 500, and the gray extrapolation 10 steps ahead).
@@ -73,6 +75,10 @@ DEFAULT_FMU_REL_TOL = 1e-9
 SYSTEM_REL_TOL: dict[str, float] = {"constant": 1e-7}
 #: RelTol of a closed loop whose reference follows the speed (the SlipReference table), by controller.
 VELOCITY_REL_TOL: dict[str, float] = {"pid": 1e-4, "gpid": 1e-3, "smc": 1e-5, "gsmc": 1e-5}
+#: RelTol of the mu-jump systems with a reference (:data:`ROAD_SYSTEM_CASES`), measured like the others
+#: (the reference's peak tables computed afresh under the round-off): GSMC dry -> snow 4.3e-8, PID
+#: snow -> dry (the reference keeping the snow table) 1.9e-7.
+ROAD_SYSTEM_REL_TOL: dict[str, float] = {"gsmc-dry-snow-70kmh-known": 1e-6, "pid-snow-dry-70kmh-initial": 1e-5}
 #: RelTol of a system not covered above: the loosest measured (GPID with the velocity reference).
 DEFAULT_SYSTEM_REL_TOL = 1e-3
 
@@ -81,6 +87,8 @@ def rel_tol(case: "Case") -> float:
     """The RelTol of ``case`` from the tables above, or the stated default of its kind."""
     if case.kind == "fmu":
         return FMU_REL_TOL.get(case.model, DEFAULT_FMU_REL_TOL)
+    if case.model in ROAD_SYSTEM_REL_TOL:
+        return ROAD_SYSTEM_REL_TOL[case.model]
     controller, reference = registry.SYSTEMS.get(case.model, (None, None))
     if reference in SYSTEM_REL_TOL:
         return SYSTEM_REL_TOL[reference]
@@ -111,6 +119,18 @@ def speed_ramp(t: float) -> float:
     return max(32.0 - 10.0 * t, 0.0)
 
 
+def distance_ramp(t: float) -> float:
+    """RoadProfile input [m]: 0 -> 32 m over 3.2 s (every segment of :data:`ROAD_CASE_PROFILE`)."""
+    return 10.0 * t
+
+
+#: The RoadProfile case's road: dry, a step to snow at 10 m, a ramp to half-scale wet from 20 to 25 m.
+ROAD_CASE_PROFILE = "dry:0,snow:10,wet*0.5:20+5"
+#: The mu-jump systems with references: high -> low (GSMC, the reference reads the road) and low -> high
+#: (PID, the reference keeps the initial road), from 70 km/h.
+ROAD_SYSTEM_CASES = ("gsmc-dry-snow-70kmh-known", "pid-snow-dry-70kmh-initial")
+
+
 @dataclass(frozen=True)
 class Case:
     """One reference: an FMU driven alone (kind "fmu") or an SSP system (kind "system")."""
@@ -135,6 +155,15 @@ class Case:
         return rel_tol(self)
 
 
+def _road_start_values(text: str) -> dict[str, Any]:
+    """The RoadProfile parameters of a readable profile, choices as their codes, every segment in use."""
+    from plant.road import PARAMETERS_BY_NAME, parse
+
+    values = parse(text).parameters()
+    return {k: PARAMETERS_BY_NAME[k].code(v) if PARAMETERS_BY_NAME[k].kind == "choice" else v
+            for k, v in values.items()}
+
+
 def _code(name: str, choice: str, table=None) -> int:
     """The FMI Integer of a choice parameter (the start values are given as the FMU takes them)."""
     from plant.parameters import PARAMETERS_BY_NAME
@@ -150,6 +179,14 @@ def cases() -> list[Case]:
         out.append(Case(name, "system", name, SYSTEM_SIGNALS + SYSTEM_EXTRA.get(controller, ()),
                         f"{label} controller, {reference} reference slip: the closed loop of "
                         f"the SSP system {name} (the paper's scenario), Jacobi, 1 ms, to standstill"))
+    for name in ROAD_SYSTEM_CASES:
+        road = registry.ROAD_SYSTEMS[name]
+        label = registry.CONTROLLERS[road.controller].label
+        out.append(Case(name, "system", name, SYSTEM_SIGNALS + ROAD_SIGNALS,
+                        f"{label} controller braking from {road.speed} km/h across a change from {road.before} to "
+                        f"{road.after} at {road.jump:g} m, the velocity reference "
+                        f"{'reading the road' if road.follow_road else 'keeping the initial road'}: the closed "
+                        f"loop of the SSP system {name}, Jacobi, 1 ms, to standstill"))
     out.append(Case(registry.PLANT_FMU, "fmu", registry.PLANT_FMU, PLANT_OUTPUTS,
                     "the plant at its defaults, driven by a brake-torque profile (roll, lock, release, lock "
                     "to standstill)", stop_time=3.2, input_function=brake_profile, input_name="brake_torque"))
@@ -164,6 +201,10 @@ def cases() -> list[Case]:
                     start_values={"mode": _code("mode", "velocity", REFERENCE_PARAMETERS)}, stop_time=3.2,
                     input_function=speed_ramp,
                     input_name="vehicle_speed"))
+    out.append(Case(registry.ROAD_FMU, "fmu", registry.ROAD_FMU, ("road_factor", "segment"),
+                    f"the road profile {ROAD_CASE_PROFILE} (a step and a ramp) on a distance ramp 0 -> 32 m",
+                    start_values=_road_start_values(ROAD_CASE_PROFILE), stop_time=3.2,
+                    input_function=distance_ramp, input_name="distance"))
     for c in registry.CONTROLLERS.values():
         out.append(Case(c.fmu, "fmu", c.fmu, CONTROLLER_OUTPUTS,
                         f"the {c.label} controller at its defaults, driven with the inputs it "

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import controllers.reference as reference_module
 from cosim.checks import crosscheck
 from cosim import registry, scenario
 
@@ -74,12 +75,14 @@ def test_references_follow_the_cross_check_layout(fmus):
             md = read_model_description(str(fmus[case.model]))
             causality = {v.name: v.causality for v in md.modelVariables}
             assert all(causality[n] == "output" for n in case.outputs)
-            assert sorted(inputs.dtype.names[1:]) == sorted(n for n, c in causality.items() if c == "input")
+            # every input the case drives; an input it does not (the plant's road_factor) keeps its start
+            # value, which cosim.checks.crosscheck.run_fmu gives explicitly
+            assert set(inputs.dtype.names[1:]) <= {n for n, c in causality.items() if c == "input"}
             assert np.array_equal(inputs["time"], ref["time"])
         info = json.loads((where / "crosscheck.json").read_text())
         assert info["rows"] == len(ref) and info["signals"] == list(case.outputs)
         total += sum(p.stat().st_size for p in where.iterdir())
-    assert total < 6 * 1024 ** 2
+    assert total < 7 * 1024 ** 2          # 18 cases; the two mu-jump systems run 1.8 and 4.1 s
 
 
 def test_controller_references_equal_the_closed_loop():
@@ -169,6 +172,10 @@ def core_result(case, ref, inputs, plant_change=None):
     from controllers.reference import Reference
     from plant.system import RigSystem
 
+    if case.kind == "system" and case.name in registry.ROAD_SYSTEMS:
+        from cosim.engines import road_loop
+
+        return road_loop.run_system(case.name, "jacobi", {"plant": plant_change or {}})
     if case.kind == "system":
         controller, reference = registry.SYSTEMS[case.name]
         sc = scenario.scenario(controller, reference)
@@ -188,6 +195,11 @@ def core_result(case, ref, inputs, plant_change=None):
         if case.model == "SlipReference":
             core = Reference(case.start_values)
             args = lambda k: (float(inputs["vehicle_speed"][k]),)
+        elif case.model == "RoadProfile":
+            from plant.road import Road
+
+            core = Road(case.start_values)
+            args = lambda k: (float(inputs["distance"][k]),)
         else:
             name = {v: k for k, v in ((c.name, c.fmu) for c in registry.CONTROLLERS.values())}[case.model]
             core = make_controller(name, case.start_values)
@@ -226,6 +238,8 @@ def test_tolerances_cover_round_off(monkeypatch):
         with monkeypatch.context() as m:
             for name in ("tanh", "exp", "expm1", "sqrt"):
                 m.setattr(math, name, perturbed(getattr(math, name)))
+            # the reference's peak tables are kept per road factor: computed afresh, under the round-off
+            m.setattr(reference_module, "_TABLES", {})
             result = core_result(case, ref, inputs)
         problems, worst[case.name] = deviation(case, result, ref)
         assert not problems, (case.name, problems)
@@ -266,4 +280,5 @@ def test_a_case_not_in_the_tables_gets_the_stated_default(monkeypatch):
         "AbsRig": 1e-9, "AbsRig-options": 1e-9, "SlipReference": 1e-5,
         "PidController": 1e-9, "GrayPidController": 1e-9, "SmcController": 1e-9, "GraySmcController": 1e-9,
         "pid-constant": 1e-7, "gpid-constant": 1e-7, "smc-constant": 1e-7, "gsmc-constant": 1e-7,
-        "pid-velocity": 1e-4, "gpid-velocity": 1e-3, "smc-velocity": 1e-5, "gsmc-velocity": 1e-5}
+        "pid-velocity": 1e-4, "gpid-velocity": 1e-3, "smc-velocity": 1e-5, "gsmc-velocity": 1e-5,
+        "RoadProfile": 1e-9, "gsmc-dry-snow-70kmh-known": 1e-6, "pid-snow-dry-70kmh-initial": 1e-5}
