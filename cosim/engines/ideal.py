@@ -39,6 +39,7 @@ above the combined-speed scale: :data:`END_SPEED` (3 m/s, where the controllers 
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping
@@ -234,3 +235,22 @@ def stop(plant_params: Mapping[str, Any] | None = None, road=None, end_speed: fl
     slips = np.array([ideal.best(max(a, end_speed), f).slip if i % every == 0 or i == len(t) - 1 else math.nan
                       for i, (a, f) in enumerate(zip(v, factors))])
     return IdealStop(t, v, s, slips, factors, end_speed, float(t[-1]), float(s[-1]))
+
+
+def stop_for(plant_params: Mapping[str, Any], road_params: Mapping[str, Any] | None = None) -> IdealStop:
+    """:func:`stop` for the parameter values of a run (the plant's, and the road component's if the
+    system has one), kept per distinct pair: a sweep's seeds share one ideal stop."""
+    import json
+
+    return _stop_for(json.dumps(dict(plant_params), sort_keys=True, default=str),
+                     json.dumps(dict(road_params or {}), sort_keys=True, default=str))
+
+
+@functools.lru_cache(maxsize=64)
+def _stop_for(plant_json: str, road_json: str) -> IdealStop:
+    import json
+
+    from plant.road import Profile
+
+    road = json.loads(road_json)
+    return stop(json.loads(plant_json), Profile.from_parameters(road) if road else None)

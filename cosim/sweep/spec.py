@@ -70,9 +70,11 @@ class SpecError(ValueError):
 
 
 def metric_names() -> dict[str, str]:
-    """Every metric a sweep can keep: cosim.metrics.compute's, then its tracking metrics."""
+    """Every metric a sweep can keep: cosim.metrics.compute's, its tracking metrics, and the mu-jump
+    metrics (a system with a road; the utilisations against the ideal stop, cosim.engines.ideal)."""
     return {**{k: "cosim.metrics" for k in _metrics.COLUMNS},
-            **{k: "cosim.metrics.tracking_metrics" for k in _metrics.TRACKING_COLUMNS}}
+            **{k: "cosim.metrics.tracking_metrics" for k in _metrics.TRACKING_COLUMNS},
+            **{k: "cosim.metrics.jump_metrics" for k in _metrics.JUMP_COLUMNS}}
 
 
 @dataclass(frozen=True)

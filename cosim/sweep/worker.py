@@ -105,15 +105,23 @@ def _one_line(text: str) -> str:
     return "; ".join(line.strip() for line in str(text).splitlines() if line.strip())
 
 
-def measure(data, names) -> dict[str, float]:
-    """The metrics ``names`` of one run (cosim.metrics.compute, and its tracking metrics if asked)."""
+def measure(data, names, values: dict[str, dict[str, Any]] | None = None) -> dict[str, float]:
+    """The metrics ``names`` of one run (cosim.metrics.compute, and its tracking and mu-jump metrics if
+    asked); ``values``: the run's parameter values per component, for the ideal stop of a utilisation."""
     from .. import metrics as _metrics
 
     out = dict.fromkeys(names, math.nan)
     base = _metrics.compute(data).as_dict()
     out.update({k: v for k, v in base.items() if k in out})
-    if set(names) - set(base):
+    if set(names) & set(_metrics.TRACKING_COLUMNS):
         out.update({k: v for k, v in _metrics.tracking_metrics(data).items() if k in out})
+    if set(names) & set(_metrics.JUMP_COLUMNS):
+        ideal = None
+        if values is not None and any(n.startswith("utilisation") for n in names):
+            from ..engines.ideal import stop_for
+
+            ideal = stop_for(values.get("plant", {}), values.get("road"))
+        out.update({k: v for k, v in _metrics.jump_metrics(data, ideal).items() if k in out})
     return out
 
 
@@ -151,7 +159,8 @@ def run_task(context: dict[str, Any], run: dict[str, Any]) -> dict[str, Any]:
         elif len(result.data) < 2:
             row["status"], row["error"] = "failed", "no results"
         else:
-            row.update(measure(result.data, context["metrics"]))
+            values = {c: {**plan.parameters.get(c, {}), **run["params"].get(c, {})} for c in plan.parameters}
+            row.update(measure(result.data, context["metrics"], values))
             if context["signals"]:
                 series = {"time": result.data["time"].copy(),
                           **{s: result.data[s].copy() for s in context["signals"]}}
