@@ -49,7 +49,7 @@ import numpy as np
 from controllers.parameters import V_MIN
 
 #: Slips of the first search grid (then golden section to 1e-10).
-GRID = 400
+GRID = 100
 #: The slowest wheel the ideal holds, in units of the rig's omega_eps: tanh(2.65) = 0.99 (module docstring).
 TURNING = 2.65
 #: Default end of the ideal stop [m/s]: where the controllers switch the ABS off (controllers.switch).
@@ -62,7 +62,7 @@ MAX_STEP = 0.05
 #: Spacing of the recorded trajectory [s] (from the integrator's dense output), and of its ideal slips
 #: (each costs a search; NaN between).
 SAMPLE = 1e-3
-SLIP_SAMPLE = 1e-2
+SLIP_SAMPLE = 5e-2
 
 
 @dataclass(frozen=True)

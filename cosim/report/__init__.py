@@ -19,6 +19,8 @@ systems if needed, runs every braking simulation of the report through :func:`co
 * how robust the verdicts are: every claim under each reading the paper leaves open
   (:data:`config.READINGS`, varied alone, and the most faithful combination), over ``robust_seeds``
   paired seeds (``robustness.csv``, ``robustness.md``);
+* roads that change: the mu-jump systems over ``seeds`` seeds against the ideal stop and the full
+  brake (:mod:`.roads`: ``roads.csv``, ``road_*.png``);
 
 and ``REPORT.md`` beside ``out_dir`` (default), written from those numbers with the pictures embedded.
 
@@ -42,6 +44,7 @@ from .config import (GRID_H, GRID_N, QUICK_GRID_H, QUICK_GRID_N, QUICK_ROBUST_SE
                      sigma)
 from .experiment import (Job, Outcome, Runs, Settings, best_cell_jobs, extra_metrics, make_jobs, prefix,
                          prepare_systems, run_metrics)
+from . import roads
 from .figures import FIGURES, write_figures
 from .markdown import SECTIONS, render, write_markdown
 from .pool import Progress, duration as _duration, pool_map, run_jobs, session
@@ -67,7 +70,8 @@ def main_report(out_dir: str | Path = "docs/report", seeds: int = 20, quick: boo
     out_dir : folder of the figures and tables (created).
     seeds : noise seeds 0 .. seeds-1 of every controller and reference (>= 2).
     quick : the reduced H x n grid (H in QUICK_GRID_H, n in QUICK_GRID_N), 2 seeds for the spreads of
-        the grid and of the control experiment, and no wet/ice probe runs.
+        the grid and of the control experiment, no wet/ice probe runs, and the mu-jump systems from
+        70 km/h only.
     progress : a progress bar on stderr (True), silent (False), or ``callable(done, total, label)``.
     jobs : worker processes (default: the number of CPUs).
     markdown : path of the Markdown report (default: ``out_dir/../REPORT.md``).
@@ -97,14 +101,15 @@ def main_report(out_dir: str | Path = "docs/report", seeds: int = 20, quick: boo
                  grid_seeds=min(seeds, 2 if quick else 10), control_seeds=min(seeds, 2 if quick else seeds),
                  noise_seeds=seeds if noise_seeds is None else noise_seeds, probes=not quick,
                  algorithm_seeds=min(seeds, 2 if quick else ROBUST_SEEDS),
-                 robust_seeds=min(seeds, robust_seeds or (QUICK_ROBUST_SEEDS if quick else ROBUST_SEEDS)))
+                 robust_seeds=min(seeds, robust_seeds or (QUICK_ROBUST_SEEDS if quick else ROBUST_SEEDS)),
+                 road_speeds=roads.QUICK_SPEEDS if quick else ())
     workers = max(1, jobs or os.cpu_count() or 1)
-    job_list = make_jobs(s)
+    job_list = make_jobs(s) + roads.jobs(s)
     total_runs = len(job_list) + len(ROADS) * s.grid_seeds
     bar = Progress(total_runs, progress)
     bar.message(f"abs-cosim report: building/reading the FMUs and systems, then {total_runs} runs "
                 f"on {workers} worker(s)")
-    descriptions = prepare_systems()
+    descriptions = {**prepare_systems(), **roads.prepare()}
     try:
         with session(workers):     # one Dask cluster for both stages
             outcomes = run_jobs(job_list, descriptions, workers, bar)
@@ -122,6 +127,7 @@ def main_report(out_dir: str | Path = "docs/report", seeds: int = 20, quick: boo
     bar.message("abs-cosim report: figures and tables")
     figures = write_figures(out, runs, s)
     tables = write_tables(out, runs, s)
+    tables.update(roads.write_files(out, runs, s))
     total = time.perf_counter() - started
     write_markdown(md_path, out, runs, s, figures, tables, {"simulation": sim_time, "total": total,
                                                             "workers": workers, "runs": len(outcomes)})

@@ -63,6 +63,7 @@ class Settings:
     algorithm_seeds: int = 0   # seeds of the Gauss-Seidel check of the claims
     probes: bool = True        # run the wet and ice probes (PROBE_ROADS)
     robust_seeds: int = 0      # seeds of each reading of the robustness table (config.READINGS)
+    road_speeds: tuple[int, ...] = ()   # initial speeds [km/h] of the mu-jump runs (cosim.report.roads; () all)
 
 
 @dataclass
@@ -230,5 +231,8 @@ def run_job(job: Job) -> Outcome:
     wall = time.perf_counter() - start
     if result.error or len(result.data) < 2:
         return Outcome(job.key, None, error=result.error or "no results", wall_time=wall)
-    return Outcome(job.key, run_metrics(result.data), result.data if job.keep else None,
+    from .roads import road_metrics       # the mu-jump metrics of a system with a road
+
+    metrics = {**run_metrics(result.data), **road_metrics(_WORKER_SYSTEMS[job.system], job.params, result.data)}
+    return Outcome(job.key, metrics, result.data if job.keep else None,
                    stopped=result.stopped_by != "stop time", wall_time=wall)

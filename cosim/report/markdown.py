@@ -713,9 +713,15 @@ def _files(ctx: Context) -> list[str]:
 
 
 #: The sections of REPORT.md, in order.
+def _roads(ctx: Context) -> list[str]:
+    from .roads import section
+
+    return section(ctx.runs, ctx.s, ctx.rel)
+
+
 SECTIONS: tuple[Callable[[Context], list[str]], ...] = (
     _header, _setup, _summary, _figures, _metrics, _claims, _why_gpid, _why_gsmc, _why_distances, _why_tracking,
-    _algorithm, _noise, _robustness, _grid_intro, _grid_table, _grid_recommendation, _odd_things, _files)
+    _algorithm, _noise, _robustness, _grid_intro, _grid_table, _grid_recommendation, _roads, _odd_things, _files)
 
 
 def render(runs: Runs, s: Settings, rel: Mapping[str, str], timing: Mapping[str, float]) -> str:

@@ -88,6 +88,8 @@ def _runs_csv(path: Path, runs: Runs, s: Settings) -> None:
             case, system, a, b = k[1], k[2], k[3], ""
         elif kind == "grid":
             case, system, a, b = k[1], ROADS[k[1]][1], k[2], k[3]
+        elif kind in ("road", "road-full"):       # cosim.report.roads
+            case, system, a, b = "", k[1], k[2], ""
         else:
             case, system, a, b = k[1], ROADS[k[1]][1] if k[1] in ROADS else "gsmc-velocity", k[2], ""
         rows.append([kind, case, system, a, b, o.error or "", o.stopped]

@@ -52,9 +52,11 @@ def test_best_slip_is_the_best_feasible_one_on_a_fine_grid(theta, speed):
     i = int(np.argmax(feasible))
     assert 0.0 <= best.brake_torque <= c.rig.tb_max * (1 + 1e-12)
     assert best.friction_force >= feasible[i] * (1 - 1e-9)
-    # no better than the grid's best unless the optimum is on the torque limit between it and a neighbour
+    # no better than the grid can hide: near an interior peak a parabola through the best point rises
+    # at most a quarter of its drop to the lower neighbour; at the torque limit, to the next neighbour
     neighbours = [grid[j].friction_force for j in (i - 1, i + 1) if 0 <= j < len(grid)]
-    assert best.friction_force <= max(feasible[i] * (1 + 1e-7), *neighbours)
+    parabola = feasible[i] + 0.25 * (feasible[i] - min(neighbours))
+    assert best.friction_force <= max(parabola, *neighbours)
 
 
 def test_dry_road_is_brake_limited_snow_is_not():

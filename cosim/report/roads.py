@@ -1,0 +1,398 @@
+"""The report's "Roads that change": the mu-jump systems over the noise seeds, their ABS-test metrics
+against the ideal stop, verdicts, the paper's claims on changing roads, figures and the section.
+
+Runs: every system of :data:`cosim.registry.ROAD_SYSTEMS` (four controllers x dry->snow and
+snow->dry x 70 and 40 km/h x the reference that reads the road or keeps the initial one) with the
+noise seeds 0 .. seeds-1 (key ``("road", system, seed)``), and per transition and speed the full
+brake, the ABS off from t = 0 (``("road-full", system, 0)``). They run through the FMUs and the
+master like the rest of the report (:func:`cosim.report.experiment.run_job`); :func:`road_metrics`
+adds the mu-jump metrics there, against the ideal stop of the run's plant and road
+(:func:`cosim.engines.ideal.stop_for`, once per worker and road).
+
+The section's sentences are the templates of :data:`TEXT`; the numbers come from :func:`summary`.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from .. import metrics as _metrics
+from .. import registry
+from .analysis import stats
+from .config import CONSISTENT, DISTANCE_TOLERANCE, LOCKED_V_MIN, TRACK_FRACTION
+from .experiment import Job, Runs, Settings
+
+KIND, FULL = "road", "road-full"
+CONTROLLERS = tuple(registry.CONTROLLERS)
+VARIANTS = ("known", "initial")
+#: (transition, speed) of every context, the order of the tables.
+CONTEXTS: tuple[tuple[str, int], ...] = tuple((f"{a}-{b}", v) for a, b in registry.TRANSITIONS
+                                              for v in registry.ROAD_SPEEDS)
+#: The metrics of the section's table: cosim.metrics.JUMP_COLUMNS plus the tracking metrics it quotes.
+KEYS = (*_metrics.JUMP_COLUMNS, "late_mean_error", "tracking_fraction", "ideal_distance")
+LABELS = {c.name: c.label for c in registry.CONTROLLERS.values()}
+COLORS = {"pid": "C0", "gpid": "C3", "smc": "C2", "gsmc": "C1"}
+
+
+def name(controller: str, transition: str, speed: int, variant: str) -> str:
+    return f"{controller}-{transition}-{speed}kmh-{variant}"
+
+
+# -- the runs ------------------------------------------------------------------------------------------
+#: The initial speeds of a quick report's mu-jump runs [km/h].
+QUICK_SPEEDS = (max(registry.ROAD_SPEEDS),)
+
+
+def jobs(s: Settings) -> list[Job]:
+    """Every mu-jump system over ``s.seeds`` seeds (seed 0 kept for the figures), and the full brakes;
+    only the initial speeds ``s.road_speeds`` when given."""
+    speeds = s.road_speeds or tuple(registry.ROAD_SPEEDS)
+    out = [Job((KIND, n, seed), n, {"plant": {"seed": seed}}, keep=seed == 0)
+           for n, r in registry.ROAD_SYSTEMS.items() if r.speed in speeds for seed in range(s.seeds)]
+    out += [Job((FULL, name("pid", t, v, "known"), 0), name("pid", t, v, "known"),
+                {"controller": {"v_min": LOCKED_V_MIN}}, keep=True) for t, v in CONTEXTS if v in speeds]
+    return out
+
+
+def contexts(runs: Runs) -> list[tuple[str, int]]:
+    """The (transition, speed) contexts that were run."""
+    return [(t, v) for t, v in CONTEXTS if (FULL, name("pid", t, v, "known"), 0) in runs.outcomes]
+
+
+def prepare() -> dict[str, Any]:
+    """Pack and read the mu-jump systems (FMUs built by :func:`cosim.report.experiment.prepare_systems`)."""
+    from ..paths import FMU_DIR, SSP_DIR
+    from ..ssp import pack, read_system
+
+    return {n: read_system(pack(n, SSP_DIR, fmu_dir=FMU_DIR)[0], fmu_dir=FMU_DIR) for n in registry.ROAD_SYSTEMS}
+
+
+def road_metrics(system, params: Mapping[str, Mapping[str, Any]], data: np.ndarray) -> dict[str, float]:
+    """The mu-jump metrics of one run against the ideal stop of its plant and road, and that stop's
+    distance (``ideal_distance``); {} for a system without a road."""
+    if "road" not in system.components:
+        return {}
+    from ..engines.ideal import stop_for
+
+    values = {c: {**system.parameters.get(c, {}), **params.get(c, {})} for c in ("plant", "road")}
+    ideal = stop_for(values["plant"], values["road"])
+    return {**_metrics.jump_metrics(data, ideal), "ideal_distance": ideal.stop_distance}
+
+
+# -- the analysis --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Cell:
+    """mean, std and finite count of one metric of one system over the seeds."""
+
+    mean: float
+    std: float
+    finite: int
+    runs: int
+
+
+def cell(runs: Runs, system: str, key: str) -> Cell:
+    return Cell(*stats(runs.values((KIND, system), key)))
+
+
+def seeds_of(runs: Runs, system: str, key: str) -> dict[int, float]:
+    return {k[2]: (o.metrics or {}).get(key, math.nan) for k, o in runs.outcomes.items()
+            if k[:2] == (KIND, system)}
+
+
+def full_brake(runs: Runs, transition: str, speed: int, key: str) -> float:
+    o = runs.outcomes.get((FULL, name("pid", transition, speed, "known"), 0))
+    return (o.metrics or {}).get(key, math.nan) if o else math.nan
+
+
+def verdicts(runs: Runs, transition: str, speed: int, variant: str) -> dict[str, list[str]]:
+    """Which controllers never lock, which recovers fastest and which uses the most adhesion."""
+    systems = {c: name(c, transition, speed, variant) for c in CONTROLLERS}
+    no_lock = [c for c, n in systems.items()
+               if all(v == 0.0 for v in seeds_of(runs, n, "lock_time").values())]
+    recovery = {c: cell(runs, n, "recovery_time") for c, n in systems.items()}
+    recovered = {c: r.mean for c, r in recovery.items() if r.finite == r.runs and r.runs}
+    used = {c: cell(runs, n, "utilisation").mean for c, n in systems.items()}
+    return {"no_lock": no_lock,
+            "fastest": [min(recovered, key=lambda c: recovered[c])] if recovered else [],
+            "most": [max(used, key=lambda c: used[c])] if any(math.isfinite(u) for u in used.values()) else []}
+
+
+def _paired(runs: Runs, a: str, b: str, key: str, better) -> float:
+    """Fraction of the seeds in which ``better(a's value, b's value)`` (NaN counts as not better)."""
+    x, y = seeds_of(runs, a, key), seeds_of(runs, b, key)
+    common = sorted(set(x) & set(y))
+    return sum(1 for k in common if better(x[k], y[k])) / len(common) if common else math.nan
+
+
+def _faster(a: float, b: float) -> bool:
+    return math.isfinite(a) and (not math.isfinite(b) or a < b)
+
+
+def claims(runs: Runs) -> list[tuple[str, int, int, list[str]]]:
+    """The paper's claims on changing roads: (claim, contexts where it holds, contexts, where it fails)."""
+    out = []
+    cases = [(t, v, var) for t, v in contexts(runs) for var in VARIANTS]
+    checks = {
+        "gpid": lambda t, v, var: _paired(runs, name("gpid", t, v, var), name("pid", t, v, var), "recovery_time",
+                                          _faster) >= CONSISTENT,
+        "gsmc": lambda t, v, var: _paired(runs, name("gsmc", t, v, var), name("smc", t, v, var), "late_mean_error",
+                                          lambda a, b: abs(a) < abs(b)) >= CONSISTENT,
+        "distance": lambda t, v, var: _spread(runs, t, v, var) <= DISTANCE_TOLERANCE,
+        "tracking": lambda t, v, var: all(cell(runs, name(c, t, v, var), "tracking_fraction").mean >= TRACK_FRACTION
+                                          for c in CONTROLLERS),
+    }
+    for key, check in checks.items():
+        failed = [f"{t} {v} km/h {var}" for t, v, var in cases if not check(t, v, var)]
+        out.append((key, len(cases) - len(failed), len(cases), failed))
+    return out
+
+
+def _spread(runs: Runs, transition: str, speed: int, variant: str) -> float:
+    d = [cell(runs, name(c, transition, speed, variant), "distance").mean for c in CONTROLLERS]
+    return max(d) / min(d) - 1.0 if all(math.isfinite(x) and x > 0 for x in d) else math.inf
+
+
+def table(runs: Runs) -> list[dict[str, Any]]:
+    """One row per mu-jump system and one per context's full brake (controller "full"): the metrics'
+    mean and std over the seeds, and what it gains over the full brake and leaves to the ideal
+    (distances to 3 m/s)."""
+    rows = []
+    for t, v in contexts(runs):
+        full_name = name("pid", t, v, "known")
+        full = _row(runs, (FULL, full_name), full_name, t, v, "-", "full")
+        for var in VARIANTS:
+            for c in CONTROLLERS:
+                rows.append(_row(runs, (KIND, name(c, t, v, var)), name(c, t, v, var), t, v, var, c))
+        rows.append(full)
+        for row in rows[-len(VARIANTS) * len(CONTROLLERS) - 1:]:
+            row["full_brake_distance"] = full["distance"]
+            row["gain_over_full_brake"] = full["distance"] - row["distance"]
+            row["left_to_ideal"] = row["distance"] - row["ideal_distance"]
+    return rows
+
+
+def _row(runs: Runs, prefix: tuple, system: str, transition: str, speed: int, variant: str, controller: str
+         ) -> dict[str, Any]:
+    values = {k[2]: o.metrics or {} for k, o in runs.outcomes.items() if k[:2] == prefix}
+    row: dict[str, Any] = {"system": system, "transition": transition, "speed": speed, "variant": variant,
+                           "controller": controller, "runs": len(values),
+                           "locked_runs": sum(1 for m in values.values() if m.get("lock_time", 0.0) > 0)}
+    for key in KEYS:
+        mean, std, _, _ = stats([m.get(key, math.nan) for m in values.values()])
+        row[key], row[key + "_std"] = mean, std
+    return row
+
+
+# -- the files -----------------------------------------------------------------------------------------
+def write_files(out: Path, runs: Runs, s: Settings) -> dict[str, Path]:
+    """roads.csv (the table), the figures of both transitions at 70 km/h, and the utilisation bars."""
+    import csv
+
+    files: dict[str, Path] = {}
+    rows = table(runs)
+    if rows:
+        path = out / "roads.csv"
+        with open(path, "w", newline="") as f:
+            w = csv.DictWriter(f, list(rows[0]))
+            w.writeheader()
+            w.writerows({k: (f"{x:.6g}" if isinstance(x, float) else x) for k, x in r.items()} for r in rows)
+        files["roads"] = path
+    for t in dict.fromkeys(t for t, _ in CONTEXTS):
+        path = out / f"road_{t.replace('-', '_')}.png"
+        if plot_jump(path, runs, t, max(registry.ROAD_SPEEDS)):
+            files[f"road_{t}"] = path
+    path = out / "road_utilisation.png"
+    if rows and plot_utilisation(path, rows):
+        files["road_utilisation"] = path
+    return files
+
+
+def _figure(*args, **kwargs):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(*args, **kwargs)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _kept(runs: Runs, key: tuple) -> np.ndarray | None:
+    o = runs.outcomes.get(key)
+    return o.data if o is not None and o.data is not None and len(o.data) else None
+
+
+def plot_jump(path: Path, runs: Runs, transition: str, speed: int) -> bool:
+    """Slip and reference (both variants), mu, and the car's and the wheel's speed against the
+    distance travelled, seed 0, the change marked; the ideal stop and the full brake for scale."""
+    data = {(c, var): _kept(runs, (KIND, name(c, transition, speed, var), 0)) for c in CONTROLLERS for var in VARIANTS}
+    full = _kept(runs, (FULL, name("pid", transition, speed, "known"), 0))
+    if any(d is None for d in data.values()) or full is None:
+        return False
+    road = registry.ROAD_SYSTEMS[name("pid", transition, speed, "known")]
+    fig = _figure(figsize=(11, 8.5))
+    axes = fig.subplots(2, 2, sharex=True)
+    for ax, var in zip(axes[0], VARIANTS):
+        for c in CONTROLLERS:
+            d = data[(c, var)]
+            ax.plot(d["plant.distance"], d["plant.slip"], color=COLORS[c], lw=1.0, label=LABELS[c])
+            ax.plot(d["plant.distance"], d["reference.slip_ref"], color=COLORS[c], lw=0.8, ls="--")
+        ax.set_ylim(0, 1.02)
+        ax.set_ylabel("slip λ (solid), reference λR (dashed)")
+        ax.set_title(f"reference {'reads the road' if var == 'known' else 'keeps the initial road'}")
+    ax = axes[1][0]
+    for c in CONTROLLERS:
+        d = data[(c, "known")]
+        ax.plot(d["plant.distance"], d["plant.friction_coefficient"], color=COLORS[c], lw=1.0, label=LABELS[c])
+    ax.plot(full["plant.distance"], full["plant.friction_coefficient"], color="0.5", lw=1.0, label="full brake")
+    ax.set_ylabel("friction coefficient μ (reference reads the road)")
+    ax = axes[1][1]
+    for c in CONTROLLERS:
+        d = data[(c, "known")]
+        ax.plot(d["plant.distance"], d["plant.vehicle_speed"], color=COLORS[c], lw=1.2, label=f"{LABELS[c]} car")
+        ax.plot(d["plant.distance"], d["plant.wheel_speed"], color=COLORS[c], lw=0.7, ls=":")
+    ax.plot(full["plant.distance"], full["plant.vehicle_speed"], color="0.5", lw=1.2, label="full brake")
+    _ideal_line(ax, road)
+    ax.set_ylabel("car speed (solid), wheel speed (dotted) [m/s]")
+    for ax in axes.flat:
+        ax.axvline(road.jump, color="k", lw=0.8, ls="-.")
+        ax.grid(alpha=0.3)
+    for ax in axes[1]:
+        ax.set_xlabel("distance travelled [m]")
+    axes[0][0].legend(loc="upper right", fontsize=8)
+    axes[1][1].legend(loc="upper right", fontsize=8)
+    fig.suptitle(f"{road.before} to {road.after} at {road.jump:g} m (dash-dotted), from {speed} km/h, "
+                 f"noise seed 0")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    return True
+
+
+def _ideal_line(ax, road) -> None:
+    from ..engines.ideal import stop_for
+    from ..scenario import road_scenario
+
+    values = road_scenario(road)
+    best = stop_for(values["plant"], values["road"])
+    ax.plot(best.distance, best.speed, color="k", lw=1.2, ls="--", label=f"ideal stop (to {best.end_speed:g} m/s)")
+
+
+def plot_utilisation(path: Path, rows: Sequence[Mapping[str, Any]]) -> bool:
+    """The adhesion utilisation of every controller in every context, mean +- std over the seeds, and
+    the full brake's (distance of the ideal over the full brake's)."""
+    fig = _figure(figsize=(11, 4.8))
+    ax = fig.subplots()
+    groups = [(t, v, var) for t, v in dict.fromkeys((r["transition"], r["speed"]) for r in rows) for var in VARIANTS]
+    width = 0.8 / (len(CONTROLLERS) + 1)
+    for i, c in enumerate(CONTROLLERS):
+        vals = [next(r for r in rows if (r["transition"], r["speed"], r["variant"], r["controller"]) == (*g, c))
+                for g in groups]
+        ax.bar(np.arange(len(groups)) + i * width, [r["utilisation"] for r in vals], width,
+               yerr=[r["utilisation_std"] for r in vals], color=COLORS[c], label=LABELS[c])
+    full = [next(r for r in rows if (r["transition"], r["speed"]) == g[:2]) for g in groups]
+    ax.bar(np.arange(len(groups)) + len(CONTROLLERS) * width,
+           [r["ideal_distance"] / r["full_brake_distance"] for r in full], width, color="0.6", label="full brake")
+    ax.set_xticks(np.arange(len(groups)) + 0.4 - width / 2)
+    ax.set_xticklabels([f"{t}\n{v} km/h {var}" for t, v, var in groups], fontsize=8)
+    ax.set_ylabel("adhesion utilisation (ideal distance / distance)")
+    ax.set_ylim(0, 1.3)
+    ax.axhline(1.0, color="k", lw=0.8)
+    ax.legend(ncol=5, fontsize=8, loc="upper center")
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    return True
+
+
+# -- the section ---------------------------------------------------------------------------------------
+TEXT = {
+    "intro": (
+        "## Roads that change\n\n"
+        "The mu-jump tests of an ABS: braking across a change of surface, high to low adhesion (the wheel "
+        "must not lock) and low to high (the deceleration must come back). The 32 mu-jump systems "
+        "(docs/SYSTEMS.md) run the four controllers with the velocity-dependent reference on the rig's "
+        "LuGre tyre, dry asphalt to snow and snow to dry, from 70 and 40 km/h, each with a reference that "
+        "reads the road (*known*) and one that keeps the road of the first sample (*initial*), over {seeds} "
+        "noise seeds; the full brake (the ABS off from t = 0) and the ideal stop (the best held slip at every "
+        "instant within the 9.03 N·m limit, integrated on its own) are the baselines. Definitions: "
+        "docs/MODEL.md, \"Roads that change\". Everything is measured from the start of braking to 3 m/s, "
+        "where the controllers switch the ABS off. After a change onto dry asphalt the reference's peak slip "
+        "lies beyond what the brake can hold, so no controller recovers the band there; the utilisation "
+        "says how close each comes. Per-system numbers: [roads.csv]({csv})."),
+    "context": "### {before} to {after} at {jump:g} m, from {speed} km/h\n",
+    "verdict": ("*{variant}*: never locks: {no_lock}; recovers fastest: {fastest}; most adhesion: {most}."),
+    "baseline": "Distances to 3 m/s: the ideal stop {ideal:.2f} m, the full brake {full:.2f} m.",
+    "above": ("Above the ideal (utilisation > 1): {who}. The ideal holds its slip; after a change onto a "
+              "higher-adhesion surface a slower wheel spins up, and while it does the friction exceeds "
+              "what any held slip can draw within the brake limit (docs/MODEL.md, \"Roads that change\")."),
+    "claims": (
+        "**The paper's claims on changing roads** (each judged in the {n} contexts above, paired seeds, "
+        "holding in at least {consistent:.0%} of them): "),
+    "claim_gpid": "GPID recovers the band after the change faster than PID",
+    "claim_gsmc": "GSMC's steady-state error (mean error, second half of ABS on) is smaller than SMC's",
+    "claim_distance": f"the four stopping distances are within {DISTANCE_TOLERANCE:.0%} of each other",
+    "claim_tracking": f"every controller tracks its reference (within the band {TRACK_FRACTION:.0%} of the time)",
+    "holds": "holds in {k} of {n} contexts",
+    "fails": " (not in: {where})",
+}
+COLUMNS = (("locked_runs", "locked runs", "{:d}"), ("peak_slip_after", "peak slip after", "{:.3f}"),
+           ("recovery_time", "recovery [s]", "{:.3f}"), ("decel_before", "decel. before [m/s²]", "{:.2f}"),
+           ("decel_after", "decel. after [m/s²]", "{:.2f}"), ("utilisation_before", "utilisation before", "{:.3f}"),
+           ("utilisation_after", "utilisation after", "{:.3f}"), ("distance", "distance [m]", "{:.2f}"),
+           ("gain_over_full_brake", "gain over full brake [m]", "{:+.2f}"),
+           ("left_to_ideal", "left to ideal [m]", "{:+.2f}"), ("utilisation", "utilisation", "{:.3f}"))
+
+
+def _fmt(row: Mapping[str, Any], key: str, form: str) -> str:
+    x = row[key]
+    if isinstance(x, float) and not math.isfinite(x):
+        return "never" if key == "recovery_time" else "–"
+    text = form.format(x)
+    std = row.get(key + "_std")
+    return f"{text} ± {form.format(std).lstrip('+')}" if key in ("distance", "utilisation") and std else text
+
+
+def _labels(names: Sequence[str]) -> str:
+    return ", ".join(LABELS[c] for c in names) or "none"
+
+
+def section(runs: Runs, s: Settings, rel: Mapping[str, str]) -> list[str]:
+    """The "Roads that change" section of REPORT.md (empty when no mu-jump run is there)."""
+    rows = table(runs)
+    if not rows or all(not math.isfinite(r["distance"]) for r in rows):
+        return []
+    lines = [TEXT["intro"].format(seeds=s.seeds, csv=rel.get("roads", "report/roads.csv")), ""]
+    for t, v in contexts(runs):
+        road = registry.ROAD_SYSTEMS[name("pid", t, v, "known")]
+        lines += [TEXT["context"].format(before=road.before, after=road.after, jump=road.jump, speed=v)]
+        header = ["controller", "reference"] + [label for _, label, _ in COLUMNS]
+        lines += ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+        here = [r for r in rows if (r["transition"], r["speed"]) == (t, v)]
+        for r in here:
+            lines.append("| " + " | ".join([LABELS.get(r["controller"], "full brake"), r["variant"]] +
+                                           [_fmt(r, k, f) for k, _, f in COLUMNS]) + " |")
+        lines += ["", TEXT["baseline"].format(ideal=here[0]["ideal_distance"], full=here[0]["full_brake_distance"])]
+        above = [f"{LABELS.get(r['controller'], 'full brake')} {r['variant']}".replace(" -", "")
+                 for r in here if r["utilisation"] > 1.0]
+        if above:
+            lines.append(TEXT["above"].format(who=", ".join(above)))
+        for var in VARIANTS:
+            v_ = verdicts(runs, t, v, var)
+            lines.append("- " + TEXT["verdict"].format(variant=var, no_lock=_labels(v_["no_lock"]),
+                                                         fastest=_labels(v_["fastest"]) if v_["fastest"] else
+                                                         "none recovers in every seed", most=_labels(v_["most"])))
+        lines.append("")
+    for key, caption in (("road_dry-snow", "dry to snow"), ("road_snow-dry", "snow to dry")):
+        if key in rel:
+            lines += [f"![{caption}, 70 km/h]({rel[key]})", ""]
+    if "road_utilisation" in rel:
+        lines += [f"![adhesion utilisation]({rel['road_utilisation']})", ""]
+    found = claims(runs)
+    lines.append(TEXT["claims"].format(n=found[0][2], consistent=CONSISTENT))
+    for key, k, n, failed in found:
+        where = TEXT["fails"].format(where="; ".join(failed)) if failed else ""
+        lines.append(f"- {TEXT['claim_' + key]}: " + TEXT["holds"].format(k=k, n=n) + where + ".")
+    return lines + [""]
