@@ -578,16 +578,12 @@ class ReferenceSlave(SampledSlave):
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
         from controllers.reference import OUTPUTS
+        from plant.road import ROAD_INPUT
 
         cls.INPUT_NAMES = ("vehicle_speed", "road_factor")
         cls.VARIABLES = (Var("vehicle_speed", "input", input_starts()["vehicle_speed"], "m/s", "car speed"),
                          *port_vars(OUTPUTS, "output"), *table_vars(cls.CORE.PARAMETERS),
                          Var("road_factor", "input", 1.0, "1", ROAD_INPUT))
-
-
-#: The road input of the plant and the reference (a road profile's ``road_factor`` output).
-ROAD_INPUT = ("road under the wheel, a factor on the road parameter's surface (1: that surface; a road "
-              "profile's road_factor); in [1e-5, 1]")
 
 
 class RigSlave(CoreSlave):
@@ -597,6 +593,7 @@ class RigSlave(CoreSlave):
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
         from plant.parameters import RIG_PARAMETERS
+        from plant.road import ROAD_INPUT
         from plant.system import OUTPUTS
 
         cls.VARIABLES = (

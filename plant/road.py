@@ -33,6 +33,10 @@ MAX_POSITION = 1e6
 #: Smallest segment scale (ice at this scale, 4.3e-5, stays above the rig's MIN_ROAD_FACTOR).
 MIN_SCALE = 1e-3
 
+#: Description of the plant's and the reference's input ``road_factor`` (a road profile's output).
+ROAD_INPUT = ("road under the wheel, a factor on the road parameter's surface (1: that surface; a road "
+              "profile's road_factor); the plant takes [1e-5, 1], the reference [1e-5, 2]")
+
 #: Road outputs: name -> (unit, description).
 OUTPUTS: dict[str, tuple[str, str]] = {
     "road_factor": ("1", "road factor under the wheel: the surface's factor times its scale"),
