@@ -1,5 +1,6 @@
 """The AbsRig FMU, built with pythonfmu and driven through fmpy at 1 ms."""
 import math
+import re
 
 import numpy as np
 import pytest
@@ -110,7 +111,6 @@ def test_lugre_wet_road_open_loop_is_finite_and_stops(fmus):
     ("r1", 0.0, "r1 = 0.0 is out of range: must be a finite number in [0.01, 1] m"),
     ("r2", -0.1, "r2 = -0.1 is out of range"),
     ("v0", float("nan"), "v0 = nan is out of range: must be a finite number in [0, 100] m/s"),
-    ("road", "gravel", "road = 'gravel' is not allowed: must be one of 'dry', 'wet', 'snow', 'ice'"),
 ])
 def test_bad_parameter_is_an_fmi_error_naming_it(fmus, name, value, expect):
     with FmuSlave(fmus["AbsRig"], "plant") as fmu:
@@ -119,6 +119,25 @@ def test_bad_parameter_is_an_fmi_error_naming_it(fmus, name, value, expect):
     assert info.value.call == "fmi2ExitInitializationMode"
     assert info.value.status in ("error", "fatal")
     assert expect in "\n".join(info.value.log)
+
+
+def test_bad_choice_code_is_an_fmi_error_naming_it(fmus):
+    """A choice is an FMI Integer: a code outside its names, set by a host with fmi2SetInteger, fails
+    fmi2ExitInitializationMode with every name and code in the FMU's log. Through our slave the same
+    value (or a name that is none) is refused before any FMI call, in the same words."""
+    message = "road = 7 is not allowed: must be one of 'dry' (0), 'wet' (1), 'snow' (2), 'ice' (3)"
+    with FmuSlave(fmus["AbsRig"], "plant") as fmu:
+        fmu.setup()
+        fmu.fmu.setInteger([fmu.variable("road").vr], [7])           # the raw FMI call, no conversion
+        fmu.enter_initialization()
+        with pytest.raises(FmuError) as info:
+            fmu.exit_initialization()
+    assert info.value.call == "fmi2ExitInitializationMode" and message in "\n".join(info.value.log)
+    with FmuSlave(fmus["AbsRig"], "plant") as fmu:
+        with pytest.raises(ValueError, match=re.escape(message)):
+            fmu.initialize({"road": 7})
+        with pytest.raises(ValueError, match="road = 'gravel' is not allowed"):
+            fmu.initialize({"road": "gravel"})
 
 
 def test_geometry_without_normal_force_is_refused(fmus):

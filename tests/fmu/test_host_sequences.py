@@ -119,7 +119,7 @@ def test_reference_mode_set_in_initialization_mode_shows_in_outputs_read_there(r
     assert ref.get("slip_ref") == [REFERENCE_PARAMETERS["constant_slip"].value]
     ref.set(constant_slip=0.15)
     assert ref.get("slip_ref") == [0.15]
-    ref.set(mode="velocity")
+    ref.set(mode=REFERENCE_PARAMETERS["mode"].code("velocity"))      # an Integer choice: its code
     from controllers.reference import Reference
     expected = Reference({"mode": "velocity"}).evaluate(V0)[0]
     assert ref.get("slip_ref") == [expected] and expected != 0.15
@@ -226,7 +226,7 @@ def test_input_start_values_are_the_plants_initial_operating_point(fmus, model):
     md = read_model_description(str(fmus[model]))
     starts = {v.name: float(v.start) for v in md.modelVariables if v.causality == "input"}
     expected = {"vehicle_speed": V0, "omega1": V0 / RIG["r1"], "omega2": V0 / RIG["r2"], "slip": 0.0,
-                "slip_ref": REFERENCE_PARAMETERS["constant_slip"].value}
+                "slip_ref": REFERENCE_PARAMETERS["constant_slip"].value, "road_factor": 1.0}   # the rig's own road
     assert starts == {k: expected[k] for k in starts}
     assert "vehicle_speed" in starts
 
