@@ -21,7 +21,7 @@ import numpy as np
 from .spec import parse
 from .store import read
 
-MAP_METRICS = ("stopping_distance", "slip_rms_error")
+MAP_METRICS = ("stopping_distance", "slip_rms_error", "utilisation", "lock_time")   # the last two: mu-jump sweeps
 KMH = 3.6
 
 
