@@ -2,9 +2,9 @@
 against the ideal stop, verdicts, the paper's claims on changing roads, figures and the section.
 
 Runs: every system of :data:`cosim.registry.ROAD_SYSTEMS` (four controllers x dry->snow and
-snow->dry x 70 and 40 km/h x the reference that reads the road or keeps the initial one) with the
-noise seeds 0 .. seeds-1 (key ``("road", system, seed)``), and per transition and speed the full
-brake, the ABS off from t = 0 (``("road-full", system, 0)``). They run through the FMUs and the
+snow->dry x both speeds x the reference that reads the road or keeps the initial one) with every
+noise seed of the report (key ``("road", system, seed)``), and per transition and speed the full
+brake, the ABS off from the start (``("road-full", system, seed)`` with the first seed). They run through the FMUs and the
 master like the rest of the report (:func:`cosim.report.experiment.run_job`); :func:`road_metrics`
 adds the mu-jump metrics there, against the ideal stop of the run's plant and road
 (:func:`cosim.engines.ideal.stop_for`, once per worker and road).
@@ -159,7 +159,7 @@ def _spread(runs: Runs, transition: str, speed: int, variant: str) -> float:
 def table(runs: Runs) -> list[dict[str, Any]]:
     """One row per mu-jump system and one per context's full brake (controller "full"): the metrics'
     mean and std over the seeds, and what it gains over the full brake and leaves to the ideal
-    (distances to 3 m/s)."""
+    (distances to the end speed of the metrics)."""
     rows = []
     for t, v in contexts(runs):
         full_name = name("pid", t, v, "known")
@@ -189,18 +189,23 @@ def _row(runs: Runs, prefix: tuple, system: str, transition: str, speed: int, va
 
 # -- the files -----------------------------------------------------------------------------------------
 def write_files(out: Path, runs: Runs, s: Settings) -> dict[str, Path]:
-    """roads.csv (the table), the figures of both transitions at 70 km/h, and the utilisation bars."""
+    """roads.csv (the table), roads_runs.csv (every run), the figures of both transitions from the
+    higher speed and the utilisation bars."""
     import csv
 
     files: dict[str, Path] = {}
     rows = table(runs)
-    if rows:
-        path = out / "roads.csv"
-        with open(path, "w", newline="") as f:
-            w = csv.DictWriter(f, list(rows[0]))
-            w.writeheader()
-            w.writerows({k: (f"{x:.6g}" if isinstance(x, float) else x) for k, x in r.items()} for r in rows)
-        files["roads"] = path
+    each = [{"set": k[0], "system": k[1], "seed": k[2], "error": o.error or "",
+             **{m: (o.metrics or {}).get(m, math.nan) for m in KEYS}}
+            for k, o in sorted(runs.outcomes.items(), key=lambda kv: tuple(map(str, kv[0]))) if k[0] in (KIND, FULL)]
+    for file, table_rows in (("roads.csv", rows), ("roads_runs.csv", each)):
+        if table_rows:
+            path = out / file
+            with open(path, "w", newline="") as f:
+                w = csv.DictWriter(f, list(table_rows[0]))
+                w.writeheader()
+                w.writerows({k: (f"{x:.6g}" if isinstance(x, float) else x) for k, x in r.items()} for r in table_rows)
+            files[file[:-4]] = path
     for t in dict.fromkeys(t for t, _ in CONTEXTS):
         path = out / f"road_{t.replace('-', '_')}.png"
         if plot_jump(path, runs, t, max(registry.ROAD_SPEEDS)):
@@ -247,14 +252,14 @@ def plot_jump(path: Path, runs: Runs, transition: str, speed: int) -> bool:
     for c in CONTROLLERS:
         d = data[(c, "known")]
         ax.plot(d["plant.distance"], d["plant.friction_coefficient"], color=COLORS[c], lw=1.0, label=LABELS[c])
-    ax.plot(full["plant.distance"], full["plant.friction_coefficient"], color="0.5", lw=1.0, label="full brake")
+    ax.plot(full["plant.distance"], full["plant.friction_coefficient"], color="grey", lw=1.0, label="full brake")
     ax.set_ylabel("friction coefficient μ (reference reads the road)")
     ax = axes[1][1]
     for c in CONTROLLERS:
         d = data[(c, "known")]
         ax.plot(d["plant.distance"], d["plant.vehicle_speed"], color=COLORS[c], lw=1.2, label=f"{LABELS[c]} car")
         ax.plot(d["plant.distance"], d["plant.wheel_speed"], color=COLORS[c], lw=0.7, ls=":")
-    ax.plot(full["plant.distance"], full["plant.vehicle_speed"], color="0.5", lw=1.2, label="full brake")
+    ax.plot(full["plant.distance"], full["plant.vehicle_speed"], color="grey", lw=1.2, label="full brake")
     _ideal_line(ax, road)
     ax.set_ylabel("car speed (solid), wheel speed (dotted) [m/s]")
     for ax in axes.flat:
@@ -294,7 +299,7 @@ def plot_utilisation(path: Path, rows: Sequence[Mapping[str, Any]]) -> bool:
                yerr=[r["utilisation_std"] for r in vals], color=COLORS[c], label=LABELS[c])
     full = [next(r for r in rows if (r["transition"], r["speed"]) == g[:2]) for g in groups]
     ax.bar(np.arange(len(groups)) + len(CONTROLLERS) * width,
-           [r["ideal_distance"] / r["full_brake_distance"] for r in full], width, color="0.6", label="full brake")
+           [r["ideal_distance"] / r["full_brake_distance"] for r in full], width, color="silver", label="full brake")
     ax.set_xticks(np.arange(len(groups)) + 0.4 - width / 2)
     ax.set_xticklabels([f"{t}\n{v} km/h {var}" for t, v, var in groups], fontsize=8)
     ax.set_ylabel("adhesion utilisation (ideal distance / distance)")
@@ -312,20 +317,21 @@ TEXT = {
     "intro": (
         "## Roads that change\n\n"
         "The mu-jump tests of an ABS: braking across a change of surface, high to low adhesion (the wheel "
-        "must not lock) and low to high (the deceleration must come back). The 32 mu-jump systems "
+        "must not lock) and low to high (the deceleration must come back). The {systems} mu-jump systems "
         "(docs/SYSTEMS.md) run the four controllers with the velocity-dependent reference on the rig's "
-        "LuGre tyre, dry asphalt to snow and snow to dry, from 70 and 40 km/h, each with a reference that "
-        "reads the road (*known*) and one that keeps the road of the first sample (*initial*), over {seeds} "
-        "noise seeds; the full brake (the ABS off from t = 0) and the ideal stop (the best held slip at every "
-        "instant within the 9.03 N·m limit, integrated on its own) are the baselines. Definitions: "
-        "docs/MODEL.md, \"Roads that change\". Everything is measured from the start of braking to 3 m/s, "
-        "where the controllers switch the ABS off. After a change onto dry asphalt the reference's peak slip "
-        "lies beyond what the brake can hold, so no controller recovers the band there; the utilisation "
-        "says how close each comes. Per-system numbers: [roads.csv]({csv})."),
+        "LuGre tyre, {transitions}, from {speeds} km/h, each with a reference that reads the road (*known*) "
+        "and one that keeps the road of the first sample (*initial*), over {seeds} noise seeds; the full brake "
+        "(the ABS off from the start) and the ideal stop (the best held slip at every instant within the "
+        "{torque:g} N·m limit, integrated on its own) are the baselines. Definitions: docs/MODEL.md, \"Roads "
+        "that change\". Everything is measured from the start of braking to {end:g} m/s, where the controllers "
+        "switch the ABS off. After a change onto dry asphalt the reference's peak slip lies beyond what the "
+        "brake can hold, so no controller recovers the band there; the utilisation says how close each "
+        "comes. Per system: [roads.csv]({csv}); every run: [roads_runs.csv]({runs_csv})."),
     "context": "### {before} to {after} at {jump:g} m, from {speed} km/h\n",
-    "verdict": ("*{variant}*: never locks: {no_lock}; recovers fastest: {fastest}; most adhesion: {most}."),
-    "baseline": "Distances to 3 m/s: the ideal stop {ideal:.2f} m, the full brake {full:.2f} m.",
-    "above": ("Above the ideal (utilisation > 1): {who}. The ideal holds its slip; after a change onto a "
+    "verdict": "*{variant}*: never locks: {no_lock}; recovers fastest: {fastest}; most adhesion: {most}.",
+    "no_recovery": "none recovers in every seed",
+    "baseline": "Distances to {end:g} m/s: the ideal stop {ideal:.2f} m, the full brake {full:.2f} m.",
+    "above": ("Above the ideal (utilisation > {one}): {who}. The ideal holds its slip; after a change onto a "
               "higher-adhesion surface a slower wheel spins up, and while it does the friction exceeds "
               "what any held slip can draw within the brake limit (docs/MODEL.md, \"Roads that change\")."),
     "claims": (
@@ -333,8 +339,8 @@ TEXT = {
         "holding in at least {consistent:.0%} of them): "),
     "claim_gpid": "GPID recovers the band after the change faster than PID",
     "claim_gsmc": "GSMC's steady-state error (mean error, second half of ABS on) is smaller than SMC's",
-    "claim_distance": f"the four stopping distances are within {DISTANCE_TOLERANCE:.0%} of each other",
-    "claim_tracking": f"every controller tracks its reference (within the band {TRACK_FRACTION:.0%} of the time)",
+    "claim_distance": "the four stopping distances are within {tolerance:.0%} of each other",
+    "claim_tracking": "every controller tracks its reference (within the band {fraction:.0%} of the time)",
     "holds": "holds in {k} of {n} contexts",
     "fails": " (not in: {where})",
 }
@@ -364,7 +370,13 @@ def section(runs: Runs, s: Settings, rel: Mapping[str, str]) -> list[str]:
     rows = table(runs)
     if not rows or all(not math.isfinite(r["distance"]) for r in rows):
         return []
-    lines = [TEXT["intro"].format(seeds=s.seeds, csv=rel.get("roads", "report/roads.csv")), ""]
+    from .config import TORQUE_MAX
+
+    lines = [TEXT["intro"].format(
+        systems=len(registry.ROAD_SYSTEMS), seeds=s.seeds, torque=TORQUE_MAX, end=_metrics.JUMP_END_SPEED,
+        transitions=" and ".join(f"{a} to {b}" for a, b in registry.TRANSITIONS),
+        speeds=" and ".join(str(v) for v in registry.ROAD_SPEEDS), csv=rel.get("roads", "report/roads.csv"),
+        runs_csv=rel.get("roads_runs", "report/roads_runs.csv")), ""]
     for t, v in contexts(runs):
         road = registry.ROAD_SYSTEMS[name("pid", t, v, "known")]
         lines += [TEXT["context"].format(before=road.before, after=road.after, jump=road.jump, speed=v)]
@@ -374,25 +386,27 @@ def section(runs: Runs, s: Settings, rel: Mapping[str, str]) -> list[str]:
         for r in here:
             lines.append("| " + " | ".join([LABELS.get(r["controller"], "full brake"), r["variant"]] +
                                            [_fmt(r, k, f) for k, _, f in COLUMNS]) + " |")
-        lines += ["", TEXT["baseline"].format(ideal=here[0]["ideal_distance"], full=here[0]["full_brake_distance"])]
+        lines += ["", TEXT["baseline"].format(end=_metrics.JUMP_END_SPEED, ideal=here[0]["ideal_distance"],
+                                              full=here[0]["full_brake_distance"])]
         above = [f"{LABELS.get(r['controller'], 'full brake')} {r['variant']}".replace(" -", "")
                  for r in here if r["utilisation"] > 1.0]
         if above:
-            lines.append(TEXT["above"].format(who=", ".join(above)))
+            lines.append(TEXT["above"].format(one=1, who=", ".join(above)))
         for var in VARIANTS:
             v_ = verdicts(runs, t, v, var)
             lines.append("- " + TEXT["verdict"].format(variant=var, no_lock=_labels(v_["no_lock"]),
                                                          fastest=_labels(v_["fastest"]) if v_["fastest"] else
-                                                         "none recovers in every seed", most=_labels(v_["most"])))
+                                                         TEXT["no_recovery"], most=_labels(v_["most"])))
         lines.append("")
-    for key, caption in (("road_dry-snow", "dry to snow"), ("road_snow-dry", "snow to dry")):
-        if key in rel:
-            lines += [f"![{caption}, 70 km/h]({rel[key]})", ""]
+    for t in dict.fromkeys(t for t, _ in CONTEXTS):
+        if f"road_{t}" in rel:
+            lines += [f"![{t.replace('-', ' to ')}, from {max(registry.ROAD_SPEEDS)} km/h]({rel[f'road_{t}']})", ""]
     if "road_utilisation" in rel:
         lines += [f"![adhesion utilisation]({rel['road_utilisation']})", ""]
     found = claims(runs)
     lines.append(TEXT["claims"].format(n=found[0][2], consistent=CONSISTENT))
     for key, k, n, failed in found:
         where = TEXT["fails"].format(where="; ".join(failed)) if failed else ""
-        lines.append(f"- {TEXT['claim_' + key]}: " + TEXT["holds"].format(k=k, n=n) + where + ".")
+        claim = TEXT["claim_" + key].format(tolerance=DISTANCE_TOLERANCE, fraction=TRACK_FRACTION)
+        lines.append(f"- {claim}: " + TEXT["holds"].format(k=k, n=n) + where + ".")
     return lines + [""]

@@ -82,14 +82,15 @@ def _runs_csv(path: Path, runs: Runs, s: Settings) -> None:
     rows = []
     for k, o in sorted(runs.outcomes.items(), key=lambda kv: tuple(map(str, kv[0]))):
         kind = k[0]
+        if kind in ("road", "road-full"):       # cosim.report.roads writes them (roads_runs.csv)
+            continue
         if kind in ("main", "control", LOCKED):
             case, system, a, b = "", k[1], k[2], ""
         elif kind in ("noise", "algo", "robust"):
             case, system, a, b = k[1], k[2], k[3], ""
         elif kind == "grid":
             case, system, a, b = k[1], ROADS[k[1]][1], k[2], k[3]
-        elif kind in ("road", "road-full"):       # cosim.report.roads
-            case, system, a, b = "", k[1], k[2], ""
+
         else:
             case, system, a, b = k[1], ROADS[k[1]][1] if k[1] in ROADS else "gsmc-velocity", k[2], ""
         rows.append([kind, case, system, a, b, o.error or "", o.stopped]

@@ -23,9 +23,9 @@ PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 FIGURES = ("fig03_friction.png", "fig06_slip_pid_gpid_constant.png", "fig07_distance_pid_gpid_constant.png",
            "fig08_slip_smc_gsmc_constant.png", "fig09_slip_pid_gpid_velocity.png", "fig10_slip_smc_gsmc_velocity.png",
            "distance_all.png", "stopping_distance.png", "baseline_locked_wheel.png", "noise.png",
-           "grid_dry.png", "grid_snow.png")
+           "grid_dry.png", "grid_snow.png", "road_dry_snow.png", "road_snow_dry.png", "road_utilisation.png")
 TABLES = ("metrics.csv", "metrics.md", "claims.csv", "claims.md", "claims_numbers.csv", "noise.csv", "noise.md",
-          "grid_dry.csv", "grid_snow.csv", "runs.csv", "robustness.csv", "robustness.md")
+          "grid_dry.csv", "grid_snow.csv", "runs.csv", "robustness.csv", "robustness.md", "roads.csv", "roads_runs.csv")
 #: Metrics that are NaN by definition when the slip never enters the band.
 MAY_BE_UNDEFINED = {"settling_time", "reach_time"}
 
@@ -159,7 +159,7 @@ def test_report_md_embeds_every_figure_and_no_undefined_number(report):
     assert not re.search(r"\b(nan|inf)\b", text, re.IGNORECASE), "REPORT.md shows an undefined number"
     assert "runs failed" not in text
     for heading in ("## Summary", "## The claims, measured", "## The noise question", "## How robust are the verdicts?",
-                    "## The open question"):
+                    "## The open question", "## Roads that change"):
         assert heading in text
 
 
@@ -237,7 +237,7 @@ def _prose_literals(path: Path):
             if isinstance(n, ast.Constant) and isinstance(n.value, str) and id(n) not in specs]
 
 
-@pytest.mark.parametrize("module", ["markdown", "prose"])
+@pytest.mark.parametrize("module", ["markdown", "prose", "roads"])
 def test_report_prose_types_in_no_number(module):
     # every number of REPORT.md is computed or read from the parameters: a finding typed into the text
     # (e.g. "≈ 6 N·m·s") belongs in docs/FINDINGS.md or must be computed
