@@ -104,11 +104,12 @@ def test_model_description_exposes_signals_and_parameters(exported, systems, tmp
     assert set(parameters) == set(expected)
     assert float(parameters["plant.v0"].start) == expected["plant.v0"]
     assert parameters["controller.n"].start == "5"
-    # a String value equal to the FMU's start is not in the SSV (cosim/ssp.py: OMSimulator cannot import
-    # ssv:String), so it is no container parameter; one that differs passes as a String parameter
-    assert "reference.mode" not in parameters and "plant.friction_model" not in parameters
+    # the choices are Integers in the SSVs (cosim/ssp.py: no ssv:String), so they are container parameters
+    # with their codes: reference.mode 0 (constant) here, 1 (velocity) in a velocity system
+    assert parameters["reference.mode"].type == "Integer" and parameters["reference.mode"].start == "0"
+    assert parameters["plant.friction_model"].start == "0"
     velocity = read_model_description(str(exported["pid-velocity"]))
-    assert {v.name: v.start for v in velocity.modelVariables}["reference.mode"] == "velocity"
+    assert {v.name: v.start for v in velocity.modelVariables}["reference.mode"] == "1"
     # fmpy's own archive holds a stray "Container.zip" (it zips the folder into itself): not ours
     names = zipfile.ZipFile(exported["gsmc-constant"]).namelist()
     assert "resources/container.json" in names and not [n for n in names if n.endswith("Container.zip")]

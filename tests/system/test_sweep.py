@@ -245,7 +245,7 @@ def test_reused_instances_equal_fresh_ones(tmp_path, fmus):
     ('"plant.v0" = ["fast"]', "v0 = 'fast' is not a valid Real value"),
     ('"plant.v0" = { start = 5.0, stop = 20.0, num = "six" }', "vary.plant.v0.num: 'six' is not an integer"),
     ('"controller.H" = [0]', "H = 0 is out of range"),
-    ('"plant.road" = ["mud"]', "road = 'mud' is not allowed: must be one of 'dry', 'wet', 'snow', 'ice'"),
+    ('"plant.road" = ["mud"]', "road = 'mud' is not allowed: must be one of 'dry' (0), 'wet' (1), 'snow' (2), 'ice' (3)"),
     ('"plant.slip" = [0.1]', "plant.slip is an output, not a parameter"),
     ('"heater.power" = [1.0]', "system 'gsmc-constant' has no component 'heater'"),
 ])
