@@ -23,7 +23,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 SOURCE = ROOT / "hosts" / "c" / "fmu_host.c"
 STEP, STOP, SWITCH, TB0, TB1 = 1e-3, 3.0, 0.1, 0.0, 5.0
-PARAMETERS = {"v0": 15.0, "friction_model": "lugre", "road": "wet", "noise_power": 1e-8, "seed": 7}
+#: the choices by their codes: a C host sets the FMI Integer itself (lugre 1, wet 1; plant.parameters)
+PARAMETERS = {"v0": 15.0, "friction_model": 1, "road": 1, "noise_power": 1e-8, "seed": 7}
 COLUMNS = ["omega1", "omega2", "vehicle_speed", "slip", "distance"]
 #: the clean environment of every host run
 CLEAN = {"PATH": "/usr/bin:/bin"}
@@ -118,11 +119,11 @@ def input_profile(name: str, k: int) -> float:
     slip = min(0.25, 2.0 * t) + 0.03 * math.sin(40.0 * t)
     omega2 = speed / 0.0995
     return {"vehicle_speed": speed, "slip": slip, "slip_ref": 0.2 + 0.01 * math.sin(5.0 * t),
-            "omega2": omega2, "omega1": omega2 * (1.0 - slip)}[name]
+            "omega2": omega2, "omega1": omega2 * (1.0 - slip), "road_factor": 1.0}[name]
 
 
 #: parameters of the table runs: the reference in its velocity mode (its constant mode ignores the input)
-TABLE_PARAMETERS = {"SlipReference": {"mode": "velocity"}}
+TABLE_PARAMETERS = {"SlipReference": {"mode": 1}}            # velocity, by its code
 
 
 def run_python_table(path, inputs, outputs, rows, parameters) -> np.ndarray:

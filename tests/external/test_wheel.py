@@ -77,10 +77,10 @@ def test_installed_wheel_builds_runs_exports_and_validates_outside_the_repositor
     from plant.version import __version__
     assert _run([exe, "--version"], work).strip() == f"abs-cosim {__version__}"
     out = _run([exe, "build", "-o", "out"], work)
-    assert out.count("built: ") == 6 and out.count("packed: ") == 8
+    assert out.count("built: ") == 7 and out.count("packed: ") == 40      # the paper's 8 + 32 mu-jump systems
     assert sorted(p.name for p in (work / "out" / "fmus").glob("*.fmu")) == sorted(
         f"{n}.fmu" for n in ("AbsRig", "SlipReference", "PidController", "GrayPidController",
-                             "SmcController", "GraySmcController"))
+                             "SmcController", "GraySmcController", "RoadProfile"))
     _run([exe, *RUN, "-o", "wheel.csv"], work)
     _run([exe, "export", "pid-velocity", "-o", "closed_loop.fmu"], work)
     report = _run([exe, "validate", "out/fmus/AbsRig.fmu", "out/ssp/gsmc-constant.ssp", "closed_loop.fmu"], work)
