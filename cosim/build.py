@@ -163,9 +163,11 @@ class FmuRecipe:
 
 
 def recipes(fmi: int = 2) -> dict[str, FmuRecipe]:
-    """Every FMU of the project for FMI version ``fmi``: the plant bundles ``plant``; the reference and
-    the controllers also ``controllers`` (which reads the plant's parameter tables and friction models)."""
-    return {name: FmuRecipe(name, ("plant",) if name == registry.PLANT_FMU else ("plant", "controllers"), fmi)
+    """Every FMU of the project for FMI version ``fmi``: the plant and the road bundle ``plant``; the
+    reference and the controllers also ``controllers`` (which reads the plant's parameter tables and
+    friction models)."""
+    return {name: FmuRecipe(name, ("plant",) if name in (registry.PLANT_FMU, registry.ROAD_FMU)
+                            else ("plant", "controllers"), fmi)
             for name in registry.FMU_NAMES}
 
 

@@ -42,7 +42,9 @@ EXAMPLES = {
   abs-cosim run --fmus dist/abs -o run.parquet                # FMUs of 'abs-cosim build -o dist/abs'
   abs-cosim run my_system.ssp --fmus my_fmus/ --stop-time 5 --plot my.png   # your own system and FMUs
   abs-cosim run gsmc-constant --fmi 3             # the same run through the FMI 3.0 FMUs
-systems: pid|gpid|smc|gsmc - constant|velocity (e.g. gsmc-constant), or a .ssp/.ssd path""",
+  abs-cosim run gsmc-dry-snow-70kmh-known --road dry:0,ice:12 --plot jump.png   # a mu-jump, onto ice at 12 m
+systems: pid|gpid|smc|gsmc - constant|velocity (e.g. gsmc-constant), the mu-jump systems
+pid|gpid|smc|gsmc - dry-snow|snow-dry - 70kmh|40kmh - known|initial (docs/SYSTEMS.md), or a .ssp/.ssd path""",
     "info": """examples:
   abs-cosim info                                  # the default system, gsmc-constant
   abs-cosim info build/ssp/pid-velocity.ssp       # a packed system: where every parameter is set
@@ -105,6 +107,20 @@ def _plot_path(path: str | None, what: str) -> Path | None:
     return out
 
 
+def _with_road(text: str, system, params: dict) -> dict:
+    """``params`` with the road profile of ``--road`` (an explicit ``--param`` still wins)."""
+    from fmpy import read_model_description
+
+    from cosim.scenario import road_values
+
+    models = {c: read_model_description(str(p)).coSimulation.modelIdentifier for c, p in system.components.items()}
+    try:
+        road = road_values(text, models)
+    except ValueError as error:
+        raise UsageError(str(error)) from None
+    return {c: {**road.get(c, {}), **params.get(c, {})} for c in {*road, *params}}
+
+
 # -- commands -----------------------------------------------------------------------------------
 def cmd_build(args) -> int:
     from cosim import registry
@@ -119,7 +135,7 @@ def cmd_build(args) -> int:
         fmus = fmu_folder(out, fmi)
         build_all(fmus, args.names or None, force=args.force, progress=print, fmi=fmi)
         if not args.names:
-            for name in registry.SYSTEMS:   # DIR/ssp, DIR/fmi3/ssp: beside the FMUs they carry
+            for name in registry.SHIPPED:   # DIR/ssp, DIR/fmi3/ssp: beside the FMUs they carry
                 path, built = pack(name, fmus.parent / "ssp", fmu_dir=fmus)
                 print(f"{'packed' if built else 'up to date'}: {path}")
     if out != BUILD:
@@ -141,6 +157,13 @@ def _run_options(args) -> dict:
     positive("--output-interval", args.output_interval, "s", "the output interval")
     in_range("--v0", args.v0, 0, 360, "km/h", "the initial speed")
     param_items(args.param)
+    if args.road:
+        from plant.road import parse
+
+        try:
+            parse(args.road)             # the profile's own syntax; whether the system has a road: later
+        except ValueError as error:
+            raise UsageError(str(error)) from None
     return {"out": out, "plot": plot, "signals": signal_patterns(args.signals) if args.signals else None}
 
 
@@ -157,6 +180,8 @@ def cmd_run(args) -> int:
     selection.check_times(args, name)
     with selection.prepare(args, name) as system:
         params = parse_params(args.param, list(system.components))
+        if args.road:
+            params = _with_road(args.road, system, params)
         if args.v0 is not None:
             params.setdefault("plant", {})["v0"] = args.v0 / 3.6
         if args.seed is not None:
@@ -370,6 +395,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--param", action="append", default=[], metavar="COMP.VAR=VALUE",
                    help="set a parameter, e.g. plant.noise_power=0 (repeatable)")
     p.add_argument("--seed", type=int, help="seed of the measurement noise")
+    p.add_argument("--road", metavar="PROFILE", help="the road of a mu-jump system: SURFACE[*SCALE]:START[+RAMP],... "
+                   "with surfaces dry, wet, snow, ice, positions in m (or s), e.g. dry:0,ice:12 or snow:0,dry:8+2; "
+                   "an SMC controller's nominal road becomes the first surface")
     p.add_argument("--stop-time", type=float, help="[s] upper bound of the run (default: the SSD's, 10 s); "
                    "the run ends when the car stops")
     p.add_argument("--step", type=float, help="[s] communication step (default: the SSD's, 1 ms)")

@@ -20,26 +20,32 @@ def is_path(system: str) -> bool:
 
 
 def system_name(system: str | None, controller: str | None, reference: str | None) -> str:
-    """The named system that ``system`` (default gsmc-constant), ``--controller`` and ``--reference``
-    pick; an option that contradicts the named system is an error, not silently preferred."""
+    """The shipped system that ``system`` (default gsmc-constant), ``--controller`` and ``--reference``
+    pick (:func:`cosim.registry.resolve`); an option that contradicts the named system is an error, not
+    silently preferred."""
     from . import registry
 
     name = system or registry.DEFAULT_SYSTEM
+    if name in registry.ROAD_SYSTEMS:
+        own = (registry.ROAD_SYSTEMS[name].controller, "velocity")
+    else:
+        try:
+            own = registry.system(name)
+        except ValueError as error:
+            raise UsageError(f"{error}{close_matches(name, registry.SHIPPED)}") from None
+    if system:
+        for option, given, mine in (("--controller", controller, own[0]), ("--reference", reference, own[1])):
+            if given and given != mine:
+                try:
+                    meant = f"name the system ({registry.resolve(name, controller, reference)})"
+                except ValueError:
+                    meant = "name another system"
+                raise UsageError(f"{option} {given} contradicts the system {system} (its {option[2:]} is "
+                                 f"{mine}): {meant} or give only the options")
     try:
-        c0, r0 = registry.system(name)
+        return registry.resolve(name, controller, reference)
     except ValueError as error:
-        raise UsageError(f"{error}{close_matches(name, registry.SYSTEMS)}") from None
-    for option, given, own in (("--controller", controller, c0), ("--reference", reference, r0)):
-        if system and given and given != own:
-            raise UsageError(f"{option} {given} contradicts the system {system} (its {option[2:]} is {own}): "
-                             f"name the system ({given if option == '--controller' else c0}-"
-                             f"{r0 if option == '--controller' else given}) or give only the options")
-    c, r = controller or c0, reference or r0
-    if c not in registry.CONTROLLERS:
-        raise UsageError(f"unknown controller {c!r}; choose one of {', '.join(registry.CONTROLLERS)}")
-    if r not in registry.REFERENCES:
-        raise UsageError(f"unknown reference {r!r}; choose one of {', '.join(registry.REFERENCES)}")
-    return f"{c}-{r}"
+        raise UsageError(str(error)) from None
 
 
 def selected(args) -> str | None:

@@ -15,7 +15,7 @@ from . import archives, interrupts
 from .contract import Getter, Setter, Stepper
 from .files import unpack_folder
 from .fmi_api import api_for
-from .values import Variable, convert
+from .values import Variable, convert, variables
 
 #: True once this process has loaded a pythonfmu FMU (see :func:`exit_process`).
 _loaded = False
@@ -97,12 +97,7 @@ class FmuSlave:
             self.api = api_for(self.md)      # FMI 2.0 or 3.0, decided here once
         except ValueError as error:
             raise ValueError(f"{instance_name}: {path}: {error}") from None
-        self.variables: dict[str, Variable] = {
-            v.name: Variable(v.name, v.valueReference, self.api.type_name(v.type), v.causality, v.variability,
-                             getattr(v, "unit", None) or (v.declaredType.unit if v.declaredType else None),
-                             v.start)
-            for v in self.md.modelVariables
-        }
+        self.variables: dict[str, Variable] = variables(self.md)
         # an ASCII path whatever the instance name and TMPDIR: pythonfmu cannot load an FMU unpacked
         # under a non-ASCII folder (cosim.files.unpack_folder)
         self._dir = unpack_folder(instance_name)

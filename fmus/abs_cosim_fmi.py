@@ -99,7 +99,8 @@ def plant_parameter_vars(table, skip: tuple[str, ...] = ()) -> tuple[Var, ...]:
     for p in table:
         if p.name in skip:
             continue
-        start = float(p.value) if p.kind == "real" else p.value
+        # a choice is an FMI Integer, its code (plant.parameters.Parameter): no engine needs a String
+        start = float(p.value) if p.kind == "real" else p.code(p.value) if p.kind == "choice" else p.value
         text = p.description + (f" [{p.unit}]" if p.unit and p.unit != "1" else "")
         allowed = p.allowed()
         out.append(Var(p.name, "parameter", start, p.unit, f"{text}; {allowed}; source: {p.source}"))
@@ -540,10 +541,12 @@ class ReferenceModel(SampledModel):
         if "CORE" not in vars(cls):
             return
         from controllers.reference import OUTPUTS
+        from plant.road import ROAD_INPUT
 
-        cls.INPUT_NAMES = ("vehicle_speed",)
+        cls.INPUT_NAMES = ("vehicle_speed", "road_factor")
         cls.VARIABLES = (Var("vehicle_speed", "input", input_starts()["vehicle_speed"], "m/s", "car speed"),
-                         *port_vars(OUTPUTS, "output"), *table_vars(cls.CORE.PARAMETERS))
+                         *port_vars(OUTPUTS, "output"), *table_vars(cls.CORE.PARAMETERS),
+                         Var("road_factor", "input", 1.0, "1", ROAD_INPUT))
 
 
 class RigModel(CoreModel):
@@ -555,6 +558,7 @@ class RigModel(CoreModel):
         if "CORE" not in vars(cls):
             return
         from plant.parameters import RIG_PARAMETERS
+        from plant.road import ROAD_INPUT
         from plant.system import OUTPUTS
 
         cls.VARIABLES = (
@@ -562,6 +566,8 @@ class RigModel(CoreModel):
                 "brake torque command; clamped to [0, brake_torque_max]; NaN is refused"),
             *port_vars(OUTPUTS, "output", booleans=("stopped",)),
             *plant_parameter_vars(RIG_PARAMETERS),
+            # last: the variables declared before it keep their value references
+            Var("road_factor", "input", 1.0, "1", ROAD_INPUT),
         )
 
     def make_core(self, params):
@@ -577,4 +583,4 @@ class RigModel(CoreModel):
         ns = step_size * 1e9
         whole = round(ns)
         snapped = whole >= 1 and abs(ns - whole) < 1e-3
-        self.core.step(self.brake_torque, whole / 1e9 if snapped else step_size, current_time)
+        self.core.step(self.brake_torque, whole / 1e9 if snapped else step_size, current_time, self.road_factor)

@@ -88,6 +88,7 @@ def run_problems(system, descriptions: Mapping[str, Any], components: Mapping[st
 
     from ..master import ConfigurationError, dependency_order, time_grid_problem
     from ..values import convert
+    from ..values import variables as typed_variables
     from ..wiring import feedthrough
 
     problems = []
@@ -96,10 +97,11 @@ def run_problems(system, descriptions: Mapping[str, Any], components: Mapping[st
     except ConfigurationError as error:
         problems.append(str(error))
     for comp, values in system.parameters.items():
+        typed = typed_variables(descriptions[comp])      # with the names of the choices
         for name, value in values.items():
             var = components[comp][name]
             try:
-                number = convert(var, value)
+                number = convert(typed[name], value)
             except ValueError as error:
                 problems.append(f"parameter {comp}.{error}")
                 continue

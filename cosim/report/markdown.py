@@ -46,6 +46,7 @@ SECTIONS: tuple[Section, ...] = (
     Section("grid_intro", S.grid_intro_fields),
     Section("grid_table", S.grid_table_fields),
     Section("grid_recommendation", S.grid_recommendation_fields),
+    Section("roads", S.roads_fields),
     Section("odd_things", S.odd_things_fields),
     Section("files", S.files_fields),
 )

@@ -323,3 +323,9 @@ def odd_things_fields(report: Context) -> Fields:
 def files_fields(report: Context) -> Fields:
     return {}
 
+
+def roads_fields(ctx: Context) -> dict[str, Any]:
+    """"Roads that change": the mu-jump systems (:func:`cosim.report.roads.fields`)."""
+    from .roads import fields
+
+    return fields(ctx.runs, ctx.settings)

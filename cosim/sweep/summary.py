@@ -28,7 +28,7 @@ import numpy as np
 from .spec import Spec, parse
 from .store import Folder, read
 
-MAP_METRICS = ("stopping_distance", "slip_rms_error")
+MAP_METRICS = ("stopping_distance", "slip_rms_error", "utilisation", "lock_time")   # the last two: mu-jump sweeps
 #: A case whose label starts with this is the locked-wheel baseline: drawn black (dashed in lines).
 BASELINE_PREFIX = "locked"
 
