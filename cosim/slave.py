@@ -24,10 +24,9 @@ _loaded = False
 def exit_process(code: int, hard: bool = False) -> None:
     """End the process with ``code``; after FMUs were loaded, without running C++ static destructors.
 
-    pythonfmu 0.7.0's library-unload destructor touches its static interpreter state after the C++
-    runtime has freed it, which aborts the process at exit now and then ("corrupted double-linked
-    list", SIGABRT) although all work is done. So streams are flushed and the process leaves with
-    ``os._exit`` once an FMU was loaded.
+    The export library's unload destructor can abort a process at exit (docs/PYTHONFMU.md, "An abort
+    at process exit"), so streams are flushed and the process leaves with ``os._exit`` once an FMU
+    was loaded.
     """
     import os
     import sys
@@ -217,8 +216,8 @@ class FmuSlave:
         """Terminate and free the instance (errors while closing are ignored: nothing is left to save)."""
         if self._alive:
             self._alive = False
-            # after fmi2Fatal no FMI function may be called (FMI 2.0, section 2.1.3): the instance is
-            # left allocated (pythonfmu 0.7.0 corrupts the interpreter if it is freed then)
+            # after Fatal no FMI function may be called (FMI 2.0, section 2.1.3): the instance is left
+            # allocated (docs/PYTHONFMU.md, "An exception makes the instance unusable, ...")
             calls = () if self._fatal else (self.fmu.terminate, self.fmu.freeInstance)
             with interrupts.hold():
                 for fn in calls:

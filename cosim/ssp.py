@@ -81,7 +81,7 @@ def ssd_name(system: str) -> str:
     return ident
 
 
-def _system_name(ident: str | None) -> str | None:
+def _system_name(ident: str) -> str:
     """Registry name of an SSD name (inverse of :func:`ssd_name` for the registry's systems)."""
     for name in registry.SHIPPED:
         if ident == ssd_name(name):
@@ -91,6 +91,15 @@ def _system_name(ident: str | None) -> str | None:
 
 def _q(prefix: str, tag: str) -> str:
     return f"{{{NS[prefix]}}}{tag}"
+
+
+def _required(element: ET.Element, attribute: str, where: Path | str) -> str:
+    """The attribute ``attribute`` of ``element``, or SspError naming the element and the file."""
+    value = element.get(attribute)
+    if value is None:
+        tag = element.tag.rsplit("}", 1)[-1]
+        raise SspError(f"{where}: a {tag} element has no {attribute} attribute")
+    return value
 
 
 def _number(value: float) -> str:
@@ -283,7 +292,7 @@ def _parameter_value(p: ET.Element, where: str) -> Any:
         node = p.find(f"ssv:{kind}", NS)
         if node is None:
             continue
-        text = node.get("value")
+        text = _required(node, "value", where)
         try:
             if kind == "Real":
                 return float(text)
@@ -301,8 +310,8 @@ def _parameter_value(p: ET.Element, where: str) -> Any:
 
 def _float(text: str | None, where: Path | str, attribute: str) -> float:
     try:
-        return float(text)
-    except (TypeError, ValueError):
+        return float(text if text is not None else "")
+    except ValueError:
         raise SspError(f"{where}: {attribute} = {text!r} is not a number of seconds") from None
 
 
@@ -311,7 +320,7 @@ def read_ssv(path: Path) -> dict[str, Any]:
     if problems:
         raise SspError("invalid SSV: " + "; ".join(problems[:3]))
     root = ET.parse(path).getroot()
-    return {p.get("name"): _parameter_value(p, str(path)) for p in root.iter(_q("ssv", "Parameter"))}
+    return {_required(p, "name", path): _parameter_value(p, str(path)) for p in root.iter(_q("ssv", "Parameter"))}
 
 
 def read_system(path: str | Path, fmu_dir: Path | None = None) -> SystemDescription:
@@ -386,11 +395,13 @@ def _read_system(path: Path, folder: Path, fmu_dir: Path | None, tmp: str | None
         raise SspError("invalid SSD: " + "; ".join(problems[:3]))
     root = ET.parse(ssd).getroot()
     system = root.find("ssd:System", NS)
+    if system is None:
+        raise SspError(f"{ssd}: no System element")
     components: dict[str, Path] = {}
     parameters: dict[str, dict[str, Any]] = {}
     sources: dict[str, dict[str, str]] = {}
     for c in system.findall("ssd:Elements/ssd:Component", NS):
-        name, source = c.get("name"), c.get("source")
+        name, source = _required(c, "name", ssd), _required(c, "source", ssd)
         if name in components:
             raise SspError(f"{path}: component name {name!r} is used twice; component names must be unique")
         components[name] = _component_fmu(path, folder, name, source, fmu_dir, archive)
@@ -405,8 +416,8 @@ def _read_system(path: Path, folder: Path, fmu_dir: Path | None, tmp: str | None
                 values.update(read)
                 where.update(dict.fromkeys(read, str(b.get("source"))))
             for p in b.iter(_q("ssv", "Parameter")):
-                values[p.get("name")] = _parameter_value(p, str(ssd))
-                where[p.get("name")] = ssd.name
+                values[_required(p, "name", ssd)] = _parameter_value(p, str(ssd))
+                where[_required(p, "name", ssd)] = ssd.name
         parameters[name] = values
         sources[name] = where
     connections = []
@@ -415,9 +426,10 @@ def _read_system(path: Path, folder: Path, fmu_dir: Path | None, tmp: str | None
         if start is None or end is None:
             raise SspError(f"connection {c.get('startConnector')} -> {c.get('endConnector')}: connections to "
                            f"the system's own connectors are not supported (flat systems only)")
-        connections.append(Connection(start, c.get("startConnector"), end, c.get("endConnector")))
+        connections.append(Connection(start, _required(c, "startConnector", ssd), end,
+                                      _required(c, "endConnector", ssd)))
     start_time, stop_time, step = _times(root, ssd)
-    return SystemDescription(_system_name(root.get("name")), components, connections, parameters, step, start_time,
+    return SystemDescription(_system_name(_required(root, "name", ssd)), components, connections, parameters, step, start_time,
                              stop_time, folder, tmp, path if archive else None, sources)
 
 
@@ -492,7 +504,7 @@ def pack(name: str, out_dir: Path, fmu_dir: Path = FMU_DIR, source: Path = SSP_S
     root = ET.parse(ssd).getroot()
     files = {p.relative_to(folder).as_posix(): p for p in sorted(folder.rglob("*")) if p.is_file()}
     for c in root.iter(_q("ssd", "Component")):
-        src = c.get("source")
+        src = _required(c, "source", ssd)
         fmu = Path(fmu_dir) / Path(src).name
         if not fmu.exists():
             raise SspError(f"system {name!r}: {fmu} is missing; build the FMUs first")

@@ -96,10 +96,11 @@ def run_fmu(path: Path, inputs: np.ndarray | None, outputs: Sequence[str], start
         raise CrossCheckError(f"FMU {path} not found: build the FMUs first (abs-cosim build)")
     # an input the case does not drive (the road input of a plant on one road) keeps its start value:
     # given as such, so that fmpy does not warn about it
+    given = inputs.dtype.names or () if inputs is not None else ()
     held = {v.name: float(v.start) for v in fmpy.read_model_description(str(path)).modelVariables
-            if v.causality == "input" and v.type == "Real" and v.name not in inputs.dtype.names}
-    if held:
-        inputs = _structured({**{n: np.asarray(inputs[n]) for n in inputs.dtype.names},
+            if v.causality == "input" and v.type == "Real" and v.name not in given}
+    if inputs is not None and held:
+        inputs = _structured({**{n: np.asarray(inputs[n]) for n in given},
                               **{n: np.full(len(inputs), x) for n, x in held.items()}})
     return fmpy.simulate_fmu(str(path), start_time=start_time, stop_time=stop_time, output_interval=step,
                              start_values=dict(start_values), input=inputs, output=list(outputs),

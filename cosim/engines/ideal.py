@@ -237,12 +237,19 @@ def stop(plant_params: Mapping[str, Any] | None = None, road=None, end_speed: fl
     return IdealStop(t, v, s, slips, factors, end_speed, float(t[-1]), float(s[-1]))
 
 
+#: Plant parameters that do not enter the ideal stop: it is noise-free and reads the true speeds, so
+#: the measurement noise and the encoder play no part (the runs of a sweep's seeds share one stop).
+NOT_IDEAL = frozenset({"seed", "noise_power", "noise_sample_time", "encoder", "encoder_resolution",
+                       "encoder_sample_time"})
+
+
 def stop_for(plant_params: Mapping[str, Any], road_params: Mapping[str, Any] | None = None) -> IdealStop:
     """:func:`stop` for the parameter values of a run (the plant's, and the road component's if the
-    system has one), kept per distinct pair: a sweep's seeds share one ideal stop."""
+    system has one), kept per distinct pair of what enters it (:data:`NOT_IDEAL` left out)."""
     import json
 
-    return _stop_for(json.dumps(dict(plant_params), sort_keys=True, default=str),
+    plant = {k: v for k, v in plant_params.items() if k not in NOT_IDEAL}
+    return _stop_for(json.dumps(plant, sort_keys=True, default=str),
                      json.dumps(dict(road_params or {}), sort_keys=True, default=str))
 
 

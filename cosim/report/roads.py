@@ -233,9 +233,10 @@ def _kept(runs: Runs, key: tuple) -> np.ndarray | None:
 def plot_jump(path: Path, runs: Runs, transition: str, speed: int) -> bool:
     """Slip and reference (both variants), mu, and the car's and the wheel's speed against the
     distance travelled, seed 0, the change marked; the ideal stop and the full brake for scale."""
-    data = {(c, var): _kept(runs, (KIND, name(c, transition, speed, var), 0)) for c in CONTROLLERS for var in VARIANTS}
+    kept = {(c, var): _kept(runs, (KIND, name(c, transition, speed, var), 0)) for c in CONTROLLERS for var in VARIANTS}
     full = _kept(runs, (FULL, name("pid", transition, speed, "known"), 0))
-    if any(d is None for d in data.values()) or full is None:
+    data = {key: d for key, d in kept.items() if d is not None}
+    if len(data) < len(kept) or full is None:
         return False
     road = registry.ROAD_SYSTEMS[name("pid", transition, speed, "known")]
     fig = _figure(figsize=(11, 8.5))

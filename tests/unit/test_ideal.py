@@ -126,6 +126,16 @@ def test_ideal_stop_on_a_jump_is_the_analytic_stop():
     assert result.road_factor[0] == 1.0 and result.road_factor[-1] == 0.2
 
 
+def test_the_noise_and_the_encoder_do_not_enter_the_ideal_stop():
+    # the ideal reads the true speeds of the rig (plant.rig.Rig, which has no noise): two runs that
+    # differ only in their noise and encoder share one stop; another v0 is another stop
+    base = {**LUGRE, "v0": 12.0}
+    noisy = {**base, "seed": 7, "noise_power": 1e-4, "encoder": True}
+    assert ideal.stop_for({**base, "seed": 1}) is ideal.stop_for(noisy)
+    assert ideal.stop_for(base).stop_distance == ideal.stop(base).stop_distance
+    assert ideal.stop_for({**base, "v0": 11.0}).stop_distance < ideal.stop_for(base).stop_distance
+
+
 def test_ideal_stop_refuses_an_end_above_the_start():
     with pytest.raises(ValueError, match="end_speed = 30.0 is not allowed: must be below v0 = 20 m/s"):
         ideal.stop({"v0": 20.0}, end_speed=30.0)
