@@ -98,7 +98,7 @@ def run_fmu(path: Path, inputs: np.ndarray | None, outputs: Sequence[str], start
     # given as such, so that fmpy does not warn about it
     given = inputs.dtype.names or () if inputs is not None else ()
     held = {v.name: float(v.start) for v in fmpy.read_model_description(str(path)).modelVariables
-            if v.causality == "input" and v.type == "Real" and v.name not in given}
+            if v.causality == "input" and v.type in ("Real", "Float64") and v.name not in given}
     if inputs is not None and held:
         inputs = _structured({**{n: np.asarray(inputs[n]) for n in given},
                               **{n: np.full(len(inputs), x) for n, x in held.items()}})

@@ -38,6 +38,8 @@ import time
 import zipfile
 from pathlib import Path
 
+from .. import registry
+
 ROOT = Path.cwd()
 
 
@@ -326,9 +328,9 @@ def fuzz(examples: int) -> list[tuple]:
         p = subprocess.run([sys.executable, str(script), str(ROOT / "build" / "fmus"), str(examples)],
                            env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=1800)
     if p.returncode:
-        return [("fuzz", "hypothesis over every FMU", examples * 6, f"child ended with {p.returncode}", False)]
+        return [("fuzz", "hypothesis over every FMU", examples * len(registry.FMU_NAMES), f"child ended with {p.returncode}", False)]
     report = json.loads(p.stdout.strip().splitlines()[-1])
-    return [("fuzz", "hypothesis: parameters and inputs of the 6 FMUs (fmpy)", report["cases"],
+    return [("fuzz", f"hypothesis: parameters and inputs of the {len(registry.FMU_NAMES)} FMUs (fmpy)", report["cases"],
              f"initializations refused {report['refused_init']} (each naming a parameter); {report['steps']} steps, "
              f"{report['refused_steps']} refused with a named reason; problems: {len(report['problems'])}",
              not report["problems"])]
@@ -341,7 +343,7 @@ def contracts() -> list[tuple]:
                        env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=900)
     line = (p.stdout.strip().splitlines() or [""])[-1]
     passed = int(m.group(1)) if (m := re.search(r"(\d+) passed", line)) else 0
-    return [("FMU contracts", "state restore bit for bit (6 FMUs), NaN/inf/negative steps, points going back or "
+    return [("FMU contracts", f"state restore bit for bit ({len(registry.FMU_NAMES)} FMUs, FMI 2.0 and 3.0), NaN/inf/negative steps, points going back or "
              "jumping, controller inputs of +-1e308", passed, line.strip("= "), p.returncode == 0)]
 
 

@@ -18,6 +18,8 @@ import tempfile
 import zipfile
 from pathlib import Path
 
+from .. import registry
+
 ROOT = Path.cwd()
 FAMILY = "FMU calls"
 
@@ -44,7 +46,7 @@ def _fmus(fmi: int) -> list[Path]:
 
 
 def call_contract() -> list[tuple]:
-    """Calls out of order on the six FMUs of each FMI version: Error with a message, instance usable."""
+    """Calls out of order on every FMU of each FMI version: Error with a message, instance usable."""
     rows = []
     for fmi in (2, 3):
         p = _run(_child_source("test_fmu_call_contract.py", "CHILD"), str(fmi), *_fmus(fmi))
@@ -58,7 +60,7 @@ def call_contract() -> list[tuple]:
         usable = sum(1 for case, v in cases if case == "the instance still steps" and v[0] == 0)
         rows.append((FAMILY, f"FMI {fmi}.0: a step before initialization, a state freed twice, another instance's "
                      "or a freed state set, unknown and mistyped value references, an output or a fixed "
-                     "parameter set in Step Mode (6 FMUs)", len(refused),
+                     f"parameter set in Step Mode ({len(registry.FMU_NAMES)} FMUs)", len(refused),
                      f"refused with fmi{fmi}Error and a message: {errors} of {len(refused)}; the instance steps on "
                      f"afterwards: {usable} of {len(out)}", errors == len(refused) and usable == len(out)))
     return rows

@@ -23,13 +23,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cosim import registry
+
 from cosim.engines.core_loop import make_controller, run
 from controllers.reference import Reference
 from cosim.slave import FmuError, FmuSlave
 
 ROOT = Path(__file__).resolve().parents[2]
 STEP = 1e-3
-ALL_FMUS = ["AbsRig", "SlipReference", "PidController", "GrayPidController", "SmcController", "GraySmcController"]
+ALL_FMUS = list(registry.FMU_NAMES)           # every FMU of the project
 CONTROLLER_FMUS = {"pid": "PidController", "gpid": "GrayPidController", "smc": "SmcController",
                    "gsmc": "GraySmcController"}
 INPUTS = ["slip", "slip_ref", "omega1", "omega2", "vehicle_speed"]

@@ -21,8 +21,10 @@ from xml.etree import ElementTree as ET
 import numpy as np
 import pytest
 
+from cosim import registry
+
 ROOT = Path(__file__).resolve().parents[2]
-FMUS = ["AbsRig", "SlipReference", "PidController", "GrayPidController", "SmcController", "GraySmcController"]
+FMUS = list(registry.FMU_NAMES)           # every FMU of the project
 #: FMI 2.0 type -> FMI 3.0 type of the same variable
 TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
 

@@ -22,8 +22,10 @@ from pathlib import Path
 
 import pytest
 
+from cosim import registry
+
 ROOT = Path(__file__).resolve().parents[2]
-FMUS = ["AbsRig", "SlipReference", "PidController", "GrayPidController", "SmcController", "GraySmcController"]
+FMUS = list(registry.FMU_NAMES)           # every FMU of the project
 
 CHILD = r"""
 import ctypes, json, os, sys

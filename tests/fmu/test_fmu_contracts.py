@@ -19,11 +19,13 @@ import sys
 
 import pytest
 
+from cosim import registry
+
 from cosim.slave import FmuError, FmuSlave
 
 sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[2] / "fmus"))
 
-FMUS = ["AbsRig", "SlipReference", "PidController", "GrayPidController", "SmcController", "GraySmcController"]
+FMUS = list(registry.FMU_NAMES)           # every FMU of the project
 #: Inputs held during the runs: a braking wheel at 70 km/h (values of the paper's scenario).
 INPUTS = {"brake_torque": 5.0, "vehicle_speed": 19.4, "slip": 0.1, "slip_ref": 0.2, "omega1": 170.0,
           "omega2": 196.0}
@@ -56,7 +58,10 @@ def drive(slave, k0, k1):
 
 @pytest.mark.parametrize("name", FMUS)
 def test_a_restored_state_reproduces_the_run_bit_for_bit(built, name):
-    params = {"AbsRig": {"noise_power": 1e-5}, "SlipReference": {"mode": "velocity"}}.get(name, {})
+    # the road changes in the window compared (dry to ice, ramped over 0.1 s to 0.2 s of time)
+    params = {"AbsRig": {"noise_power": 1e-5}, "SlipReference": {"mode": "velocity"},
+              "RoadProfile": {"position": "time", "segments": 2, "surface_2": "ice", "start_2": 0.1,
+                              "ramp_2": 0.1}}.get(name, {})
     slave = start(built, name, params)
     try:
         drive(slave, 0, 50)

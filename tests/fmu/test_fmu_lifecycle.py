@@ -20,14 +20,16 @@ from pathlib import Path
 
 import pytest
 
+from cosim import registry
+
 ROOT = Path(__file__).resolve().parents[2]
-FMUS = ["AbsRig", "SlipReference", "PidController", "GrayPidController", "SmcController", "GraySmcController"]
+FMUS = list(registry.FMU_NAMES)           # every FMU of the project
 CYCLES = 25
 STEPS = 5
 #: One parameter out of its range per FMU (ranges: plant/parameters.py, controllers/parameters.py).
 BAD_PARAMETER = {"AbsRig": ("J1", -1.0), "SlipReference": ("constant_slip", -1.0),
                  "PidController": ("Kp", -1.0), "GrayPidController": ("n", 3),
-                 "SmcController": ("eta", -1.0), "GraySmcController": ("H", 0)}
+                 "SmcController": ("eta", -1.0), "GraySmcController": ("H", 0), "RoadProfile": ("scale_1", -1.0)}
 
 #: Plain-fmpy child: ``cycles`` x (instantiate, setupExperiment, enter/exit initialization, ``steps``
 #: doSteps of 1 ms with valid inputs, terminate, freeInstance). ``import`` = 0: the host never imports

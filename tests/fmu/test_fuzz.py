@@ -24,10 +24,11 @@ import json, math, sys
 from fmpy import read_model_description
 from hypothesis import HealthCheck, given, settings, strategies as st
 
+from cosim import registry
 from cosim.slave import FmuError, FmuSlave, exit_process
 
 fmus, examples = sys.argv[1], int(sys.argv[2])
-NAMES = ["AbsRig", "SlipReference", "PidController", "GrayPidController", "SmcController", "GraySmcController"]
+NAMES = list(registry.FMU_NAMES)           # every FMU of the project
 EDGES = [0.0, -0.0, 5e-324, -5e-324, 1e308, -1e308, math.inf, -math.inf, math.nan, 1e-12, 1e12]
 #: phrases of the model's own refusals that name the quantity, not a variable (e.g. the rig's lever)
 QUANTITIES = ("normal force", "state became non-finite", "communication step", "communication point", "phi")

@@ -1,4 +1,4 @@
-"""The eight systems on the FMI 3.0 FMUs: through the master (Jacobi and Gauss-Seidel), through the
+"""The eight systems (and two mu-jump systems) on the FMI 3.0 FMUs: through the master (Jacobi and Gauss-Seidel), through the
 command line, from the FMI 3.0 ``.ssp`` files, and ``validate``; and the FMI 3.0 cross-check references.
 
 Expected values: the same system on the FMI 2.0 FMUs. Both variants run the same Python model
@@ -32,9 +32,9 @@ from cosim.run import simulate
 from cosim.slave import exit_process
 from cosim.ssp import read_system
 from cosim.paths import SSP_SOURCES
-build = sys.argv[1]
+build, names = sys.argv[1], sys.argv[2:]
 out = {}
-for name in registry.SYSTEMS:
+for name in names:
     for algorithm in ("jacobi", "gauss-seidel"):
         runs = []
         for fmi in (2, 3):
@@ -50,14 +50,20 @@ exit_process(0)
 """
 
 
+#: The paper's eight systems and a high->low and a low->high mu-jump system (with the RoadProfile FMU).
+FMI3_SYSTEMS = [*registry.SYSTEMS, "gsmc-dry-snow-70kmh-known", "pid-snow-dry-40kmh-initial"]
+
+
 def test_every_system_on_fmi3_equals_fmi2_with_both_algorithms(fmus, fmus3):
-    result = subprocess.run([sys.executable, "-c", SIMULATE_CHILD, str(ROOT / "build")], capture_output=True,
-                            text=True, cwd=ROOT, timeout=1800, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    result = subprocess.run([sys.executable, "-c", SIMULATE_CHILD, str(ROOT / "build"), *FMI3_SYSTEMS],
+                            capture_output=True, text=True, cwd=ROOT, timeout=1800,
+                            env=dict(os.environ, PYTHONPATH=str(ROOT)))
     assert result.returncode == 0, result.stderr[-3000:]
     out = json.loads(result.stdout.splitlines()[-1])
-    assert sorted(out) == sorted(f"{n} {a}" for n in registry.SYSTEMS for a in ("jacobi", "gauss-seidel"))
+    assert sorted(out) == sorted(f"{n} {a}" for n in FMI3_SYSTEMS for a in ("jacobi", "gauss-seidel"))
     for key, (equal, rows, columns) in out.items():
-        assert equal and rows > 2000 and columns > 20, (key, rows, columns)
+        # every run brakes to standstill: more than 1 s at 1 ms (1.3 s from 40 km/h, > 2 s from 70 km/h)
+        assert equal and rows > 1000 and columns > 20, (key, rows, columns)
 
 
 def test_abs_cosim_run_fmi3_writes_the_csv_of_the_fmi2_run(fmus, fmus3, tmp_path):
