@@ -159,7 +159,9 @@ class Peak:
     mu: float
 
 
-def _golden_max(f, lo: float, hi: float, tol: float = 1e-10) -> float:
+def golden_max(f, lo: float, hi: float, tol: float = 1e-10) -> float:
+    """The maximum of a unimodal ``f`` on [lo, hi] by golden-section search, to ``tol``: the midpoint
+    of the last bracket."""
     inv = (math.sqrt(5.0) - 1.0) / 2.0
     a, b = lo, hi
     c, d = b - inv * (b - a), a + inv * (b - a)
@@ -187,7 +189,7 @@ def find_peak(model: FrictionModel, speed: float, points: int = 2001) -> Peak:
              points - 1)
     if k == points - 1:
         return Peak(speed, 1.0, values[-1])
-    lam = _golden_max(lambda x: model.mu(x, speed), (k - 1) / (points - 1), (k + 1) / (points - 1))
+    lam = golden_max(lambda x: model.mu(x, speed), (k - 1) / (points - 1), (k + 1) / (points - 1))
     return Peak(speed, lam, model.mu(lam, speed))
 
 

@@ -130,28 +130,18 @@ class IdealController:
 
 
 def _golden_max(f: Callable[[float], float], lo: float, hi: float, tol: float = 1e-10) -> float:
-    """The best point golden-section search finds in [lo, hi]: the best of every point it evaluated
-    (the objective is -inf beyond a torque limit, so the last midpoint may be just outside it)."""
-    inv = (math.sqrt(5.0) - 1.0) / 2.0
+    """The best point golden-section search (:func:`plant.friction.golden_max`) finds in [lo, hi]: the
+    best of every point it evaluated and of the bracket's ends (the objective is -inf beyond a torque
+    limit, so the last midpoint may be just outside it)."""
+    from plant.friction import golden_max
+
     seen: dict[float, float] = {lo: f(lo), hi: f(hi)}
 
     def g(x: float) -> float:
         seen[x] = f(x)
         return seen[x]
 
-    a, b = lo, hi
-    c, d = b - inv * (b - a), a + inv * (b - a)
-    fc, fd = g(c), g(d)
-    while b - a > tol:
-        if fc > fd:
-            b, d, fd = d, c, fc
-            c = b - inv * (b - a)
-            fc = g(c)
-        else:
-            a, c, fc = c, d, fd
-            d = a + inv * (b - a)
-            fd = g(d)
-    g(0.5 * (a + b))
+    g(golden_max(g, lo, hi, tol))
     return max(seen, key=lambda x: seen[x])
 
 
