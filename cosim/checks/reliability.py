@@ -39,6 +39,7 @@ import zipfile
 from pathlib import Path
 
 from .. import registry
+from .variants import one_line
 
 ROOT = Path.cwd()
 
@@ -96,10 +97,6 @@ class Runner:
 
 def _digest(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-def one_line(p) -> bool:
-    return "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1
 
 
 # -- families ---------------------------------------------------------------------------------------

@@ -12,7 +12,7 @@ import signal
 import time
 from pathlib import Path
 
-from .variants import BAD_FMUS, edit, fmu, pack, unpack
+from .variants import BAD_FMUS, edit, fmu, one_line, pack, unpack
 
 SSD = "SystemStructure.ssd"
 
@@ -24,7 +24,6 @@ def _last(p) -> str:
 
 def _both(r, target: Path, words: tuple[str, ...]) -> tuple[str, bool]:
     """``run`` and ``validate`` of ``target``: (what happened, both refused it naming ``words``)."""
-    from .reliability import one_line
 
     p, v = r.cli("run", target), r.cli("validate", target)
     ok = (p.returncode == 2 and one_line(p) and all(w in p.stderr for w in words)
@@ -97,7 +96,6 @@ def values(r, packed: Path) -> list[tuple]:
 
 def command_line(r) -> list[tuple]:
     """Contradicting and extreme options, refused before any work (or printed short)."""
-    from .reliability import one_line
 
     fresh = r.work / "fresh"
     fresh.mkdir()

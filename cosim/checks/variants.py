@@ -7,6 +7,11 @@ import zipfile
 from pathlib import Path
 from typing import Callable, Mapping
 
+def one_line(p) -> bool:
+    """Did the finished command ``p`` (a CompletedProcess) fail with one line on stderr and no traceback?"""
+    return "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1
+
+
 #: A zip bomb's member: this many bytes of zeros (deflate packs them ~1000:1, so ~300 kB).
 BOMB_BYTES = 300 * 2**20
 

@@ -251,3 +251,13 @@ def _stop_for(plant_json: str, road_json: str) -> IdealStop:
 
     road = json.loads(road_json)
     return stop(json.loads(plant_json), Profile.from_parameters(road) if road else None)
+
+
+def jump_metrics_for(data: np.ndarray, values: Mapping[str, Mapping[str, Any]]) -> dict[str, float]:
+    """The mu-jump metrics of one run (:func:`cosim.metrics.jump_metrics`) against the ideal stop of its
+    plant and road, and that stop's distance (``ideal_distance``). ``values``: the run's parameter
+    values per component (``plant`` and, if the system has one, ``road``)."""
+    from ..metrics import jump_metrics
+
+    ideal = stop_for(values.get("plant", {}), values.get("road"))
+    return {**jump_metrics(data, ideal), "ideal_distance": ideal.stop_distance}

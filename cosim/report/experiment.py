@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -214,6 +214,16 @@ def init_worker(descriptions: dict[str, Any]) -> None:
     _WORKER_SYSTEMS.update(descriptions)
 
 
+def road_metrics(system, params: Mapping[str, Mapping[str, Any]], data: np.ndarray) -> dict[str, float]:
+    """The mu-jump metrics of a run of a system with a road (:func:`cosim.engines.ideal.jump_metrics_for`),
+    {} for one without."""
+    if "road" not in system.components:
+        return {}
+    from ..engines.ideal import jump_metrics_for
+
+    return jump_metrics_for(data, {c: {**system.parameters.get(c, {}), **params.get(c, {})} for c in ("plant", "road")})
+
+
 def run_job(job: Job) -> Outcome:
     """Simulate one job (in a worker) and measure it; an error is reported, not raised."""
     from ..run import simulate
@@ -227,8 +237,6 @@ def run_job(job: Job) -> Outcome:
     wall = time.perf_counter() - start
     if result.error or len(result.data) < 2:
         return Outcome(job.key, None, error=result.error or "no results", wall_time=wall)
-    from .roads import road_metrics       # the mu-jump metrics of a system with a road
-
     metrics = {**run_metrics(result.data), **road_metrics(_WORKER_SYSTEMS[job.system], job.params, result.data)}
     return Outcome(job.key, metrics, result.data if job.keep else None,
                    stopped=result.stopped_by != "stop time", wall_time=wall)

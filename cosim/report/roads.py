@@ -5,9 +5,9 @@ Runs: every system of :data:`cosim.registry.ROAD_SYSTEMS` (four controllers x dr
 snow->dry x both speeds x the reference that reads the road or keeps the initial one) with every
 noise seed of the report (key ``("road", system, seed)``), and per transition and speed the full
 brake, the ABS off from the start (``("road-full", system, seed)`` with the first seed). They run through the FMUs and the
-master like the rest of the report (:func:`cosim.report.experiment.run_job`); :func:`road_metrics`
-adds the mu-jump metrics there, against the ideal stop of the run's plant and road
-(:func:`cosim.engines.ideal.stop_for`, once per worker and road).
+master like the rest of the report (:func:`cosim.report.experiment.run_job`), which adds the mu-jump
+metrics there, against the ideal stop of the run's plant and road
+(:func:`cosim.engines.ideal.jump_metrics_for`, once per worker and road).
 
 The section's words are ``templates/roads.md``; every number it quotes comes from :func:`fields`.
 """
@@ -69,18 +69,6 @@ def prepare() -> dict[str, Any]:
     from ..ssp import pack, read_system
 
     return {n: read_system(pack(n, SSP_DIR, fmu_dir=FMU_DIR)[0], fmu_dir=FMU_DIR) for n in registry.ROAD_SYSTEMS}
-
-
-def road_metrics(system, params: Mapping[str, Mapping[str, Any]], data: np.ndarray) -> dict[str, float]:
-    """The mu-jump metrics of one run against the ideal stop of its plant and road, and that stop's
-    distance (``ideal_distance``); {} for a system without a road."""
-    if "road" not in system.components:
-        return {}
-    from ..engines.ideal import stop_for
-
-    values = {c: {**system.parameters.get(c, {}), **params.get(c, {})} for c in ("plant", "road")}
-    ideal = stop_for(values["plant"], values["road"])
-    return {**_metrics.jump_metrics(data, ideal), "ideal_distance": ideal.stop_distance}
 
 
 # -- the analysis --------------------------------------------------------------------------------------

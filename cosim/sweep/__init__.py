@@ -19,10 +19,11 @@ This module only hands those names on.
 """
 from __future__ import annotations
 
+from .index import read
 from .orchestrator import Summary, SweepInterrupted, SweepStopped, plain_loop, run_sweep, task
 from .plan import Plan, make_plan
 from .spec import Spec, SpecError, load, parse
-from .store import read, stored_ids
+from .store import stored_ids
 
 __all__ = ["Plan", "Spec", "SpecError", "Summary", "SweepInterrupted", "SweepStopped", "load", "make_plan",
            "parse", "plain_loop", "read", "run_sweep", "stored_ids", "task"]

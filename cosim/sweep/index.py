@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import binascii
 import contextlib
+import os
 import uuid
 from dataclasses import dataclass, field
 
@@ -120,6 +121,21 @@ def best_rows(table) -> np.ndarray:
         return np.arange(0)
     best, _ = _best(keys(table.column("run_id")), states(table), (np.arange(len(table)),))
     return np.sort(best)
+
+
+def read(out: str | os.PathLike, what: str = RUNS):
+    """Every row stored in ``out`` as one Arrow table (the parts' schemas unified). Runs: one row per
+    run (a run redone after an infrastructure failure, or with --retry-failed, shows its last row)."""
+    import pyarrow as pa
+
+    folder = Folder(out)
+    tables = [read_part(folder, p) for p in folder.parts(what)]
+    if not tables:
+        raise FileNotFoundError(f"no results in {folder.path(what)}")
+    table = pa.concat_tables(tables, promote_options="default")
+    if what == RUNS:
+        table = table.take(best_rows(table))
+    return table
 
 
 @dataclass

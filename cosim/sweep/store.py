@@ -247,23 +247,6 @@ def read_part(folder: Folder, path: str, columns: list[str] | None = None):
         return pq.read_table(f, columns=columns)
 
 
-def read(out: str | os.PathLike, what: str = RUNS):
-    """Every row stored in ``out`` as one Arrow table (the parts' schemas unified). Runs: one row per
-    run (a run redone after an infrastructure failure, or with --retry-failed, shows its last row)."""
-    import pyarrow as pa
-
-    folder = Folder(out)
-    tables = [read_part(folder, p) for p in folder.parts(what)]
-    if not tables:
-        raise FileNotFoundError(f"no results in {folder.path(what)}")
-    table = pa.concat_tables(tables, promote_options="default")
-    if what == RUNS:
-        from .index import best_rows
-
-        table = table.take(best_rows(table))
-    return table
-
-
 def stored_ids(out: str | os.PathLike) -> set[str]:
     """Keys of the runs stored in ``out`` (a sweep folder), of any status."""
     folder = Folder(out)

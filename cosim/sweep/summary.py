@@ -26,7 +26,8 @@ from typing import Any
 import numpy as np
 
 from .spec import Spec, parse
-from .store import Folder, read
+from .index import read
+from .store import Folder
 
 MAP_METRICS = ("stopping_distance", "slip_rms_error", "utilisation", "lock_time")   # the last two: mu-jump sweeps
 #: A case whose label starts with this is the locked-wheel baseline: drawn black (dashed in lines).

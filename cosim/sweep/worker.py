@@ -201,12 +201,13 @@ def measure(data, names, values: dict[str, dict[str, Any]] | None = None) -> dic
     if set(names) & set(_metrics.TRACKING_COLUMNS):
         out.update({k: v for k, v in _metrics.tracking_metrics(data).items() if k in out})
     if set(names) & set(_metrics.JUMP_COLUMNS):
-        ideal = None
         if values is not None and any(n.startswith("utilisation") for n in names):
-            from ..engines.ideal import stop_for
+            from ..engines.ideal import jump_metrics_for
 
-            ideal = stop_for(values.get("plant", {}), values.get("road"))
-        out.update({k: v for k, v in _metrics.jump_metrics(data, ideal).items() if k in out})
+            jump = jump_metrics_for(data, values)
+        else:
+            jump = _metrics.jump_metrics(data)
+        out.update({k: v for k, v in jump.items() if k in out})
     return out
 
 
