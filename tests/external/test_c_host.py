@@ -136,11 +136,14 @@ def input_profile(name: str, k: int) -> float:
     slip = min(0.25, 2.0 * t) + 0.03 * math.sin(40.0 * t)
     omega2 = speed / 0.0995
     return {"vehicle_speed": speed, "slip": slip, "slip_ref": 0.2 + 0.01 * math.sin(5.0 * t),
-            "omega2": omega2, "omega1": omega2 * (1.0 - slip), "road_factor": 1.0}[name]
+            "omega2": omega2, "omega1": omega2 * (1.0 - slip), "road_factor": 1.0,
+            "distance": 19.4 * t - 4.0 * t * t}[name]
 
 
 #: parameters of the table runs: the reference in its velocity mode (its constant mode ignores the input)
-TABLE_PARAMETERS = {"SlipReference": {"mode": 1}}            # velocity, by its code
+TABLE_PARAMETERS = {"SlipReference": {"mode": 1},            # velocity, by its code
+                    # dry, then ice (code 3) ramped in from 5 m to 9 m: the car covers 15.4 m in the 1 s
+                    "RoadProfile": {"segments": 2, "surface_2": 3, "start_2": 5.0, "ramp_2": 4.0}}
 
 
 def run_python_table(path, inputs, outputs, rows, parameters) -> np.ndarray:
@@ -166,7 +169,7 @@ def run_python_table(path, inputs, outputs, rows, parameters) -> np.ndarray:
 
 
 @pytest.mark.parametrize("name", ["SlipReference", "PidController", "GrayPidController", "SmcController",
-                                  "GraySmcController"])
+                                  "GraySmcController", "RoadProfile"])
 def test_c_host_drives_each_controller_fmu_from_a_csv_like_the_python_host(host, variant, name, tmp_path):
     from cosim.slave import FmuSlave
 
