@@ -118,8 +118,9 @@ def _compare(runs: Runs, reading: str, text: str, key: str, better: str, worse: 
     result = (f"{LABELS[better]} {_val(p['mean_a'], p['std_a'], int(p['finite_a']), n, f)} vs "
               f"{LABELS[worse]} {_val(p['mean_b'], p['std_b'], int(p['finite_b']), n, f)}{' ' + unit if unit else ''}; "
               f"{diff}").rstrip("; ")
+    holds = round(p["frac_holds"] * n) if math.isfinite(p["frac_holds"]) else 0    # NaN: no seed paired
     return Claim(text, ref, measure or f"{cols[key][0]} [{cols[key][1]}]", result,
-                 f"{LABELS[better]} < {LABELS[worse]} in {round(p['frac_holds'] * n)}/{n} seeds",
+                 f"{LABELS[better]} < {LABELS[worse]} in {holds}/{n} seeds",
                  _verdict(p), p, f"{better}/{worse}")
 
 

@@ -16,6 +16,7 @@ from plant.parameters import PARAMETERS_BY_NAME
 from .. import metrics as _metrics
 from .. import registry
 from .. import scenario as _scenario
+from ..figures import KMH_PER_MS
 
 CONTROLLERS: tuple[str, ...] = tuple(registry.CONTROLLERS)
 REFERENCES: tuple[str, ...] = registry.REFERENCES
@@ -31,7 +32,6 @@ REF_SLIP: float = REFERENCE_PARAMETERS["constant_slip"].value      # the constan
 V_EPS: float = PARAMETERS_BY_NAME["v_eps"].value                   # slip and friction fade out below it
 STOP_SPEED: float = PARAMETERS_BY_NAME["stop_speed"].value         # plant.stopped below it
 TORQUE_MAX: float = PARAMETERS_BY_NAME["brake_torque_max"].value
-KMH_PER_MS = 3.6
 V0_KMH: float = _scenario.scenario(*registry.SYSTEMS[registry.DEFAULT_SYSTEM])["plant"]["v0"] * KMH_PER_MS
 STEP: float = _scenario.STEP
 SYSTEM_STOP_TIME: float = _scenario.STOP_TIME                      # the SSP systems' default stop time

@@ -9,12 +9,15 @@ the order the workers finish in.
 from __future__ import annotations
 
 import contextlib
-from typing import Any, Callable, Iterator, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Iterator, Sequence
 
 from distributed.diagnostics.plugin import WorkerPlugin
 
 from .config import MAX_RESTARTS
 from .experiment import Job, Outcome, init_worker, run_job
+
+if TYPE_CHECKING:
+    from ..sweep.progress import Progress
 
 
 class WorkerDied(RuntimeError):
@@ -98,7 +101,3 @@ def run_jobs(jobs: Sequence[Job], descriptions: dict[str, Any], workers: int, pr
             continue
         pending = [job for job in pending if job.key not in results]
     return {job.key: results[job.key] for job in jobs}
-
-
-# the progress bar is shared with cosim.sweep
-from ..sweep.progress import Progress, duration  # noqa: E402,F401

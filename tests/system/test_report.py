@@ -99,6 +99,14 @@ def test_stats_and_formatting():
     assert analysis.fmt_stats("stopping_distance", [1.0, 3.0, math.nan]) == "2.000 ± 1.414 (2/3)"
 
 
+def test_a_claim_without_paired_seeds_says_so_instead_of_failing():
+    # no run at all: no seed pairs, every mean NaN (round(NaN) raised ValueError here before)
+    claim = analysis._compare(experiment.Runs({}), config.MAIN_READING, "GPID converges faster than PID",
+                              "reach_time", "gpid", "pid", "constant")
+    assert claim.consistency == "GPID < PID in 0/0 seeds"
+    assert claim.verdict.startswith("does not hold")
+
+
 def test_main_report_rejects_bad_settings(tmp_path):
     with pytest.raises(ValueError, match="seeds"):
         R.main_report(tmp_path / "r", seeds=1, progress=False)
