@@ -47,10 +47,10 @@ def concurrent(r, rounds: int) -> tuple:
         partial, bad = partial + n_partial, bad + n_bad
         systems += len(list((out / "ssp").glob("*.ssp")))
         shutil.rmtree(out, ignore_errors=True)
-    ok = set(codes) == {0} and partial == 0 and bad == 0 and systems == rounds * len(registry.SYSTEMS)
+    ok = set(codes) == {0} and partial == 0 and bad == 0 and systems == rounds * len(registry.SHIPPED)
     return (FAMILY, "two `abs-cosim build -o DIR` at once into a fresh folder", rounds * 2,
             f"exit 0: {codes.count(0)} of {len(codes)}; archives that do not read back: {bad}; partial files "
-            f"left: {partial}; systems packed: {systems} of {rounds * len(registry.SYSTEMS)}", ok)
+            f"left: {partial}; systems packed: {systems} of {rounds * len(registry.SHIPPED)}", ok)
 
 
 def damaged(r, fmus: Path) -> tuple:

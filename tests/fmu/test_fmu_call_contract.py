@@ -106,7 +106,8 @@ for path in paths:
     r["then initialized, a step"] = [step(a, 0.0), ""]
     before = len(log)
     r["get an unknown value reference"] = [get_real(a, 99999), " | ".join(log[before:])]
-    boolean = vr_of(a, "output", "Boolean") if any(v.type == "Boolean" for v in a.md.modelVariables) else None
+    boolean = (vr_of(a, "output", "Boolean")
+               if any(v.type == "Boolean" and v.causality == "output" for v in a.md.modelVariables) else None)
     if boolean is not None:
         before = len(log)
         r["get a Boolean as a Real"] = [get_real(a, boolean), " | ".join(log[before:])]

@@ -50,7 +50,7 @@ def test_two_builds_at_once_both_succeed_and_leave_valid_archives(cli, fmus, tmp
         for p, stdout, stderr in results:
             assert p.returncode == 0, stderr
             cli.assert_empty(p.tmpdir)
-        assert sorted(q.name for q in (out / "ssp").glob("*.ssp")) == sorted(f"{n}.ssp" for n in registry.SYSTEMS)
+        assert sorted(q.name for q in (out / "ssp").glob("*.ssp")) == sorted(f"{n}.ssp" for n in registry.SHIPPED)
         assert_complete(out)
 
 
@@ -118,5 +118,5 @@ def test_an_interrupted_build_leaves_only_complete_outputs(cli, fmus, tmp_path, 
     again = cli("build", "-o", out)            # and the next build completes what is missing
     assert again.returncode == 0, again.stderr
     assert_complete(out)
-    assert len(list((out / "ssp").glob("*.ssp"))) == len(registry.SYSTEMS)
+    assert len(list((out / "ssp").glob("*.ssp"))) == len(registry.SHIPPED)
     assert os.listdir(out / "fmus")
