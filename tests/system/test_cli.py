@@ -323,7 +323,7 @@ def test_the_first_run_in_a_fresh_folder_says_that_it_builds_the_fmus(cli, tmp_p
     p = cli("run", "--stop-time", "0.01", cwd=tmp_path, env={"ABS_COSIM_BUILD": str(tmp_path / "b")})
     assert p.returncode == 0, p.stderr
     first = p.stderr.splitlines()[0]
-    assert first.startswith(f"abs-cosim: building 6 FMU(s) into {tmp_path / 'b' / 'fmus'}") and "10-20 s" in first
+    assert first.startswith(f"abs-cosim: building {len(registry.FMU_NAMES)} FMU(s) into {tmp_path / 'b' / 'fmus'}") and "10-20 s" in first
     assert all(f"built: {tmp_path / 'b' / 'fmus'}" in p.stderr for _ in range(1))
     assert p.stdout.startswith("gsmc-constant: jacobi"), "the results stay on stdout"
     again = cli("run", "--stop-time", "0.01", cwd=tmp_path, env={"ABS_COSIM_BUILD": str(tmp_path / "b")})
