@@ -14,6 +14,7 @@ import re
 from typing import Any, Mapping
 
 from . import archives
+from .values import to_integer, variables
 
 
 def model_descriptions(system) -> dict[str, Any]:
@@ -72,6 +73,7 @@ def describe(system, overrides: Mapping[str, Mapping[str, Any]] | None = None) -
                            "model": md.coSimulation.modelIdentifier if md.coSimulation else md.modelName,
                            "fmi": md.fmiVersion, "tool": md.generationTool, "guid": md.guid,
                            "description": md.description})
+        typed = variables(md)
         bound = system.parameters.get(comp, {})
         where = system.parameter_sources.get(comp, {})
         for v in md.modelVariables:
@@ -86,6 +88,11 @@ def describe(system, overrides: Mapping[str, Mapping[str, Any]] | None = None) -
             entry = {"name": f"{comp}.{v.name}", "type": v.type, "value": value, "unit": _unit(v),
                      "min": _bound(v, "min"), "max": _bound(v, "max"), "set_in": source, "description": v.description}
             entry["range"] = _range(entry)
+            choices = typed[v.name].choices
+            if choices:           # an Integer choice: its name, with the code the FMU gets
+                code = _choice_code(value, choices)
+                entry.update(value=choices[code] if code is not None else value, code=code, choices=list(choices),
+                             range=" | ".join(f"{c} ({k})" for k, c in enumerate(choices)))
             parameters.append(entry)
     unit = units(descriptions)
     connections = [{"from": f"{c.source}.{c.output}", "to": f"{c.target}.{c.input}",
@@ -101,6 +108,17 @@ def _table(rows: list[list[str]], header: list[str]) -> list[str]:
     lines = ["  ".join(str(c).ljust(w) for c, w in zip(header, widths)).rstrip()]
     lines += ["  ".join(str(c).ljust(w) for c, w in zip(row, widths)).rstrip() for row in rows]
     return lines
+
+
+def _choice_code(value: Any, choices: tuple[str, ...]) -> int | None:
+    """The code of a choice given by its name or its code (None for neither)."""
+    if isinstance(value, str) and value.strip() in choices:
+        return choices.index(value.strip())
+    try:
+        code = to_integer(value)
+    except (TypeError, ValueError, OverflowError):
+        return None
+    return code if 0 <= code < len(choices) else None
 
 
 def _value(value: Any) -> str:
