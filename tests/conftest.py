@@ -16,6 +16,7 @@ there fails the session: CI must never skip the host matrix silently.
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -44,6 +45,39 @@ def pytest_configure(config):
     process (unlike "ignored") is not inherited: children start with SIGINT at its default."""
     if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
         signal.signal(signal.SIGINT, signal.default_int_handler)
+    _private_tmpdir()
+
+
+#: The session's own TMPDIR (:func:`_private_tmpdir`) and the TMPDIR it replaced.
+_session_tmp: dict[str, str | None] = {}
+
+
+def _private_tmpdir() -> None:
+    """Every temporary file of the session - this process's, its CLI children's, Dask's workers', what
+    ecos and pythonfmu write under TMPDIR, pytest's own tmp_path - goes into one new folder of the
+    user's TMPDIR, removed when the session ends (:func:`_remove_private_tmpdir`). Processes that the
+    tests kill on purpose (workers, schedulers, interrupted builds) cannot clean up after themselves,
+    and this process leaves through ``os._exit`` (:func:`pytest_unconfigure`): without the folder
+    their files would stay in the user's TMPDIR."""
+    _session_tmp["original"] = os.environ.get("TMPDIR")
+    _session_tmp["folder"] = tempfile.mkdtemp(prefix="abs-cosim-tests-")
+    os.environ["TMPDIR"] = _session_tmp["folder"]
+    tempfile.tempdir = None                  # gettempdir() reads TMPDIR again
+
+
+def _remove_private_tmpdir() -> int:
+    """Remove the session's TMPDIR and restore the user's; the number of entries that were left in it."""
+    folder = _session_tmp.pop("folder", None)
+    if not folder:
+        return 0
+    left = len(os.listdir(folder)) if os.path.isdir(folder) else 0
+    shutil.rmtree(folder, ignore_errors=True)
+    if _session_tmp.get("original") is None:
+        os.environ.pop("TMPDIR", None)
+    else:
+        os.environ["TMPDIR"] = str(_session_tmp["original"])
+    tempfile.tempdir = None
+    return left
 
 
 def pytest_collection_modifyitems(config, items):
@@ -68,6 +102,10 @@ def pytest_runtest_logreport(report):
 
 
 def pytest_terminal_summary(terminalreporter):
+    folder = _session_tmp.get("folder")
+    if folder and os.path.isdir(folder):
+        terminalreporter.line(f"session TMPDIR {folder}: {len(os.listdir(folder))} entries at the end "
+                              "(pytest's own and those of processes the tests kill); removed now")
     if _skipped:
         terminalreporter.section("skipped where ABS_COSIM_NO_SKIP forbids it", red=True)
         for line in _skipped:
@@ -87,6 +125,7 @@ def pytest_unconfigure(config):
     finished session into a crash. The exit status is pytest's own."""
     from cosim import slave
 
+    _remove_private_tmpdir()
     if slave._loaded:
         slave.exit_process(_status["code"])
 
