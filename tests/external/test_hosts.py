@@ -64,16 +64,6 @@ def worst(a, b, names, shift=0):
 
 
 # -- ecos ---------------------------------------------------------------------------------------------
-@pytest.fixture(scope="module")
-def ecos_engine():
-    from cosim.engines import ecos
-
-    why = ecos.available()
-    if why:
-        pytest.fail(why)
-    return ecos
-
-
 def ecos_run(ecos_engine, packed, name, parameter_set=ssp.PARAMETER_SET):
     def run():
         result = ecos_engine.simulate(packed[name], parameter_set=parameter_set)

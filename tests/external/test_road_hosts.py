@@ -79,16 +79,6 @@ def test_libcosim_equals_our_jacobi_master(packed, name):
     assert "road.road_factor" in report["signals"] and report["parameter_problems"] == []
 
 
-@pytest.fixture(scope="module")
-def ecos_engine():
-    from cosim.engines import ecos
-
-    why = ecos.available()
-    if why:
-        pytest.fail(why)
-    return ecos
-
-
 @pytest.mark.parametrize("name", SYSTEMS)
 def test_ecos_equals_our_jacobi_master(ecos_engine, packed, name):
     result = cached(("ecos", name), lambda: ecos_engine.simulate(packed[name]))
