@@ -226,15 +226,6 @@ def test_after_fmi3fatal_no_call_reaches_pythonfmu3(host, unzipped3):
     assert "fmi3GetFloat64 refused (plant): an earlier call of this instance returned fmi3Fatal" in result.stderr
 
 
-def test_fmi3_no_python_found_lists_what_was_tried(host, unzipped3, tmp_path):
-    missing = tmp_path / "no" / "python3"
-    result = run_host(host, unzipped3["AbsRig"], None, "--stop", "0.01",
-                      env=dict(CLEAN, ABS_COSIM_PYTHON=str(missing)))
-    assert result.returncode == 3, result.stderr
-    assert "fmi3InstantiateCoSimulation failed (plant): no Python found" in result.stderr
-    assert f"ABS_COSIM_PYTHON {missing}: No such file or directory" in result.stderr
-
-
 @pytest.mark.skipif(not DEBIAN_PYTHON.exists(), reason="no /usr/bin/python3")
 def test_a_python_without_numpy_is_named_with_the_command_that_fixes_it(host, unzipped):
     check = subprocess.run([str(DEBIAN_PYTHON), "-c", "import numpy"], capture_output=True)
@@ -252,12 +243,18 @@ def test_a_python_without_numpy_is_named_with_the_command_that_fixes_it(host, un
     assert "-m pip install numpy" not in result.stderr
 
 
-def test_no_python_found_lists_what_was_tried(host, unzipped, tmp_path):
+#: How each FMI version's loader begins the message when it finds no Python.
+NO_PYTHON = {2: "fmi2Instantiate failed: no Python found",
+             3: "fmi3InstantiateCoSimulation failed (plant): no Python found"}
+
+
+def test_no_python_found_lists_what_was_tried(host, variant, tmp_path, request):
+    _, unzipped = variant
     missing = tmp_path / "no" / "python3"
     result = run_host(host, unzipped["AbsRig"], None, "--stop", "0.01",
                       env=dict(CLEAN, ABS_COSIM_PYTHON=str(missing)))
     assert result.returncode == 3, result.stderr
-    assert "fmi2Instantiate failed: no Python found" in result.stderr
+    assert NO_PYTHON[request.node.callspec.params["variant"]] in result.stderr
     assert f"ABS_COSIM_PYTHON {missing}: No such file or directory" in result.stderr
 
 
