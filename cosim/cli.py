@@ -92,7 +92,6 @@ REPORT_FOLDER = "docs/report"
 
 
 # -- helpers ------------------------------------------------------------------------------------
-_one_line = one_line                 # the name the sweep's tests know
 
 
 def _plot_path(path: str | None, what: str) -> Path | None:
@@ -107,13 +106,12 @@ def _plot_path(path: str | None, what: str) -> Path | None:
     return out
 
 
-def _with_road(text: str, system, params: dict) -> dict:
-    """``params`` with the road profile of ``--road`` (an explicit ``--param`` still wins)."""
-    from fmpy import read_model_description
-
+def _with_road(text: str, descriptions: dict, params: dict) -> dict:
+    """``params`` with the road profile of ``--road`` (an explicit ``--param`` still wins); ``descriptions``:
+    the components' model descriptions (:func:`cosim.info.model_descriptions`)."""
     from cosim.scenario import road_values
 
-    models = {c: read_model_description(str(p)).coSimulation.modelIdentifier for c, p in system.components.items()}
+    models = {c: md.coSimulation.modelIdentifier for c, md in descriptions.items()}
     try:
         road = road_values(text, models)
     except ValueError as error:
@@ -180,13 +178,13 @@ def cmd_run(args) -> int:
     selection.check_times(args, name)
     with selection.prepare(args, name) as system:
         params = parse_params(args.param, list(system.components))
+        descriptions = system_info.model_descriptions(system)
         if args.road:
-            params = _with_road(args.road, system, params)
+            params = _with_road(args.road, descriptions, params)
         if args.v0 is not None:
             params.setdefault("plant", {})["v0"] = args.v0 / 3.6
         if args.seed is not None:
             params.setdefault("plant", {})["seed"] = args.seed
-        descriptions = system_info.model_descriptions(system)
         units, recorded = system_info.units(descriptions), system_info.outputs(descriptions)
         signals = select_signals(opts["signals"], recorded) if opts["signals"] else None
         k = rows_per_output(args.output_interval, args.step or system.step) if args.output_interval else 1

@@ -46,20 +46,27 @@ def plot_friction(path: str | Path, speeds: Sequence[float] = FIG3_SPEEDS, road:
     return rows
 
 
+def new_figure(*args, **kwargs):
+    """A matplotlib Figure (``Figure``'s arguments) on the Agg canvas: no pyplot, no global state."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(*args, **kwargs)
+    FigureCanvasAgg(fig)
+    return fig
+
+
 def friction_figure(speeds: Sequence[float] = FIG3_SPEEDS, road: str = "dry"):
     """The figure of :func:`plot_friction` and the peaks. Each curve's first peak is marked; the right
     panel also joins the LuGre peaks, the locus that the velocity-dependent reference slip follows."""
     from matplotlib import colormaps
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
 
     rows = friction_peaks(speeds, road)
     slips = [i / 2000.0 for i in range(2001)]
     inteco = IntecoPolynomial()
     lugre = PseudoStaticLuGre(theta=ROAD_CONDITIONS[road])
 
-    fig = Figure(figsize=(12.0, 5.0), layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = new_figure(figsize=(12.0, 5.0), layout="constrained")
     left, right = fig.subplots(1, 2)
 
     peak = rows[0]
@@ -160,14 +167,10 @@ def plot_run(data, path: str | Path, title: str = ""):
     band over :data:`TORQUE_WINDOW`, and its 1 ms samples over :data:`ZOOM_SPAN` in the middle of the ABS
     phase in a panel of their own. Returns the matplotlib Figure.
     """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
     fmt = picture_format(path)
     names = data.dtype.names
     torque = "controller.brake_torque" in names
-    fig = Figure(figsize=(9, 11 if torque else 8.5), layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = new_figure(figsize=(9, 11 if torque else 8.5), layout="constrained")
     grid = fig.add_gridspec(4 if torque else 2, 1, height_ratios=[3, 2.4, 2.4, 2][: 4 if torque else 2])
     slip_ax = fig.add_subplot(grid[0])
     speed_ax = fig.add_subplot(grid[1], sharex=slip_ax)

@@ -41,9 +41,6 @@ class FmiApi:
             return f"{self.prefix}{function}{self.KINDS[kind][0]}"
         return f"{self.prefix}{function}"
 
-    def type_name(self, fmi_type: str) -> str:
-        return fmi_type
-
     def open(self, md, folder: str, name: str):
         raise NotImplementedError
 
@@ -71,8 +68,7 @@ class FmiApi:
         n = len(vrs)
         vr_array = (ctypes.c_uint * n)(*vrs)
         values = (self.KINDS[kind][1] * n)()
-        fn = ctypes.cast(getattr(fmu.dll, self.call(direction, kind)), ctypes.CFUNCTYPE(ctypes.c_int))
-        fn.argtypes = None  # type: ignore[assignment]  # ctypes: None turns argument checks off
+        fn = self._raw(fmu, self.call(direction, kind))
         return fn, (ctypes.c_void_p(fmu.component), vr_array, ctypes.c_size_t(n), values, *self._counts(n)), values
 
     def _counts(self, n: int) -> tuple:
@@ -133,9 +129,6 @@ class Fmi3Api(FmiApi):
     prefix = "fmi3"
     KINDS = {"Real": ("Float64", ctypes.c_double), "Integer": ("Int32", ctypes.c_int32),
              "Boolean": ("Boolean", ctypes.c_bool), "String": ("String", ctypes.c_char_p)}
-
-    def type_name(self, fmi_type: str) -> str:
-        return TYPE_NAMES.get(fmi_type, fmi_type)
 
     def call(self, function: str, kind: str | None = None) -> str:
         return super().call("InstantiateCoSimulation" if function == "Instantiate" else function, kind)

@@ -14,7 +14,7 @@ import re
 from typing import Any, Mapping
 
 from . import archives
-from .values import to_integer, variables
+from .values import Variable, convert, variables
 
 
 def model_descriptions(system) -> dict[str, Any]:
@@ -90,7 +90,7 @@ def describe(system, overrides: Mapping[str, Mapping[str, Any]] | None = None) -
             entry["range"] = _range(entry)
             choices = typed[v.name].choices
             if choices:           # an Integer choice: its name, with the code the FMU gets
-                code = _choice_code(value, choices)
+                code = _choice_code(typed[v.name], value)
                 entry.update(value=choices[code] if code is not None else value, code=code, choices=list(choices),
                              range=" | ".join(f"{c} ({k})" for k, c in enumerate(choices)))
             parameters.append(entry)
@@ -110,15 +110,12 @@ def _table(rows: list[list[str]], header: list[str]) -> list[str]:
     return lines
 
 
-def _choice_code(value: Any, choices: tuple[str, ...]) -> int | None:
-    """The code of a choice given by its name or its code (None for neither)."""
-    if isinstance(value, str) and value.strip() in choices:
-        return choices.index(value.strip())
+def _choice_code(var: Variable, value: Any) -> int | None:
+    """The code of a choice given by its name or its code (:func:`cosim.values.convert`); None for neither."""
     try:
-        code = to_integer(value)
-    except (TypeError, ValueError, OverflowError):
+        return convert(var, value)
+    except ValueError:
         return None
-    return code if 0 <= code < len(choices) else None
 
 
 def _value(value: Any) -> str:

@@ -27,6 +27,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from controllers.parameters import V_MIN
+
 #: Settling band on |slip - slip_ref| [-]: 0.02, i.e. 10 % of the paper's reference slip 0.2.
 SETTLING_BAND = 0.02
 
@@ -210,7 +212,7 @@ def tracking_metrics(data: np.ndarray, band: float = SETTLING_BAND) -> dict[str,
 LOCK_SLIP = 0.9
 #: End of the measured stop [m/s]: where the controllers switch the ABS off (controllers.switch), also
 #: the end of the ideal stop (cosim.engines.ideal.END_SPEED).
-JUMP_END_SPEED = 3.0
+JUMP_END_SPEED = V_MIN
 #: The slip has recovered after a change once |slip - slip_ref| <= SETTLING_BAND has held this long [s].
 RECOVERY_HOLD = 0.05
 #: Metrics of :func:`jump_metrics`: name -> (label, unit, format).
@@ -226,6 +228,10 @@ JUMP_COLUMNS: dict[str, tuple[str, str, str]] = {
     "utilisation_before": ("utilisation before the change (deceleration / ideal's)", "-", "{:.3f}"),
     "utilisation_after": ("utilisation after the change (deceleration / ideal's)", "-", "{:.3f}"),
 }
+
+#: Every metric this module computes (compute's, the tracking and the mu-jump metrics): name -> (label,
+#: unit, format), the table the sweep's schema and pictures label their columns from.
+ALL_COLUMNS: dict[str, tuple[str, str, str]] = {**COLUMNS, **TRACKING_COLUMNS, **JUMP_COLUMNS}
 
 
 def change_row(data: np.ndarray) -> int | None:

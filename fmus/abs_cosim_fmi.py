@@ -188,7 +188,6 @@ class CoreModel:
         self._initializing = False     # in Initialization Mode
         self._stale = False            # a parameter was set there since the core was built
         self._next_point: float | None = None   # where the next communication step must start
-        self._last_step = 0.0
         self._window = 0.0                      # how far a host's communication point may be from it
         self.declare_variables()
         self._tables()
@@ -395,7 +394,6 @@ class CoreModel:
         be: ``TIME_TOLERANCE`` of the step and 4 ulps of the point."""
         expected = current_time + step_size
         self._next_point = expected
-        self._last_step = step_size
         self._window = self.TIME_TOLERANCE * step_size + _ULPS4 * abs(expected)
 
     #: Attributes of an instance that are not its state (the export library's tables, the log, identity).

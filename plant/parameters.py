@@ -44,13 +44,13 @@ class Parameter:
 
     def __post_init__(self):
         if not self.kind:
-            kind = "choice" if self.choices else {bool: "bool", int: "int", str: "str"}.get(type(self.value), "real")
+            if isinstance(self.value, str) and not self.choices:   # every text value is a choice (an FMI Integer)
+                raise TypeError(f"parameter {self.name}: a text value needs its choices")
+            kind = "choice" if self.choices else {bool: "bool", int: "int"}.get(type(self.value), "real")
             object.__setattr__(self, "kind", kind)
 
     def allowed(self) -> str:
         """The allowed range in words, for error messages."""
-        if self.kind == "str":
-            return "one of " + ", ".join(repr(c) for c in self.choices)
         if self.kind == "choice":
             return "one of " + ", ".join(f"{c!r} ({i})" for i, c in enumerate(self.choices))
         if self.kind == "bool":
@@ -71,11 +71,6 @@ class Parameter:
         """Return ``value`` converted to this parameter's kind, or raise ``ValueError``."""
         if self.kind == "choice":
             return self._choice(value)
-        if self.kind == "str":
-            value = str(value)
-            if value not in self.choices:
-                raise ValueError(f"{self.name} = {value!r} is not allowed: must be {self.allowed()}")
-            return value
         if self.kind == "bool":
             if isinstance(value, str):
                 if value.lower() not in ("true", "false", "1", "0"):

@@ -53,8 +53,7 @@ class Rig:
         p = _parameters.resolve(params)
         self.params = p
         self.friction = friction if friction is not None else make_friction(p)
-        #: the friction of the road under the wheel: ``friction`` scaled by :attr:`road_factor`
-        self.road_friction = self.friction
+        #: the road under the wheel, a factor on the parameters' road (:meth:`set_road` scales ``friction``)
         self.road_factor = 1.0
         self._mu = self.friction.fast() if hasattr(self.friction, "fast") else self.friction.mu
         self.rate_step = float(rate_step)
@@ -140,12 +139,8 @@ class Rig:
                              f"[{MIN_ROAD_FACTOR:g}, 1] (a factor on the road of the parameters)")
         if factor == self.road_factor:
             return
+        friction = self.friction.scaled(factor)     # before anything changes (FrictionModel.scaled)
         self.road_factor = factor
-        self.road_friction = self.friction.scaled(factor) if hasattr(self.friction, "scaled") else self.friction
-        if factor != 1.0 and self.road_friction is self.friction:
-            raise ValueError(f"road_factor = {factor!r}: the friction model {type(self.friction).__name__} "
-                             f"cannot be scaled (it has no scaled())")
-        friction = self.road_friction
         self._mu = friction.fast() if hasattr(friction, "fast") else friction.mu
         self._slip_mu = self._make_slip_mu()
         self._rhs = self._make_rhs()

@@ -125,12 +125,16 @@ class Profile:
 
     def factor_at(self, x: float) -> float:
         """The road factor at position ``x`` (see the class docstring)."""
+        return self.at(x)[0]
+
+    def at(self, x: float) -> tuple[float, int]:
+        """(road factor, segment index) at position ``x``: one search for both."""
         k = self.index(x)
         seg = self.segments[k]
         if k == 0 or seg.ramp == 0.0 or x >= seg.start + seg.ramp:
-            return self.factors[k]
+            return self.factors[k], k
         w = (x - seg.start) / seg.ramp
-        return self.factors[k - 1] + w * (self.factors[k] - self.factors[k - 1])
+        return self.factors[k - 1] + w * (self.factors[k] - self.factors[k - 1]), k
 
     @classmethod
     def from_parameters(cls, params: Mapping[str, Any] | None = None) -> "Profile":
@@ -168,8 +172,8 @@ class Road:
         if not (math.isfinite(distance) and math.isfinite(time)):
             raise ValueError(f"distance = {distance!r}, time = {time!r}: the road's position must be finite")
         x = time if self.profile.position == "time" else distance
-        self.road_factor = self.profile.factor_at(x)
-        self.segment = self.profile.index(x) + 1
+        self.road_factor, k = self.profile.at(x)
+        self.segment = k + 1
         return self.road_factor, self.segment
 
     def commit(self) -> None:

@@ -164,9 +164,6 @@ class IdealStop:
         """Distance [m] at which the ideal stop slows to ``speed`` (>= end_speed)."""
         return float(np.interp(-speed, -self.speed, self.distance))
 
-    def time_at_speed(self, speed: float) -> float:
-        return float(np.interp(-speed, -self.speed, self.time))
-
     def time_at_distance(self, distance: float) -> float:
         return float(np.interp(distance, self.distance, self.time))
 

@@ -282,7 +282,7 @@ def cell(runs: Runs, road: str, h: int, n: int) -> dict[str, float] | None:
 LEAD_WINDOW = 0.05
 FAST_SPEED, SLOW_SPEED = 12.0, 6.0
 APPROACH_SLIP = 0.15
-LOCK_SLIP = 0.9
+LOCK_SLIP = _metrics.LOCK_SLIP          # the slip of a locked wheel, one value for the report and the metrics
 
 
 def _window(d: np.ndarray, mask: np.ndarray, name: str, fn=np.mean) -> float:

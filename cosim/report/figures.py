@@ -16,7 +16,7 @@ import numpy as np
 from controllers.parameters import V_MIN
 
 from .. import metrics as _metrics
-from ..figures import plot_friction
+from ..figures import new_figure, plot_friction
 from ..metrics import SETTLING_BAND
 from .analysis import grid_array, recommend, stats
 from .config import (CONTROLLERS, DEFAULT_H, DEFAULT_N, KMH_PER_MS, LABELS, LOCKED, MAIN_READING,
@@ -32,15 +32,6 @@ STYLES = {"pid": ("-", 2.6), "gpid": ((0, (5, 2)), 1.5), "smc": ("-", 2.6), "gsm
           LOCKED: (":", 2.2)}
 
 
-def _figure(*args, **kwargs):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(*args, **kwargs)
-    FigureCanvasAgg(fig)
-    return fig
-
-
 def _active_span(data: np.ndarray) -> tuple[float, float]:
     t = data["time"]
     a = data["controller.abs_active"].astype(bool)
@@ -49,7 +40,7 @@ def _active_span(data: np.ndarray) -> tuple[float, float]:
 
 def plot_slip_pair(path: Path, runs: Sequence[tuple[str, np.ndarray]], title: str, noise_label: str) -> None:
     """Slip of two controllers vs time: the whole run (top) and the ABS-active phase zoomed (bottom)."""
-    fig = _figure(figsize=(10.0, 7.5), layout="constrained")
+    fig = new_figure(figsize=(10.0, 7.5), layout="constrained")
     top, bottom = fig.subplots(2, 1, height_ratios=(1.0, 1.25))
     first = runs[0][1]
     for ax in (top, bottom):
@@ -95,7 +86,7 @@ def plot_slip_pair(path: Path, runs: Sequence[tuple[str, np.ndarray]], title: st
 
 def plot_distance(path: Path, panels: Sequence[tuple[str, Sequence[tuple[str, np.ndarray]]]], title: str) -> None:
     """Travelled distance (top row) and car speed (bottom row) vs time, one column per panel."""
-    fig = _figure(figsize=(6.5 * len(panels) + 1.0, 7.5), layout="constrained")
+    fig = new_figure(figsize=(6.5 * len(panels) + 1.0, 7.5), layout="constrained")
     axes = fig.subplots(2, len(panels), squeeze=False, sharex="col")
     for col, (subtitle, runs) in enumerate(panels):
         dist_ax, speed_ax = axes[0][col], axes[1][col]
@@ -128,7 +119,7 @@ def plot_baseline(path: Path, d: np.ndarray) -> None:
     """The locked-wheel run: slip and friction coefficient, speeds and distance, brake torque."""
     end = _metrics.stop_row(d)
     t = d["time"][: end + 1]
-    fig = _figure(figsize=(10.0, 8.0), layout="constrained")
+    fig = new_figure(figsize=(10.0, 8.0), layout="constrained")
     a1, a2, a3 = fig.subplots(3, 1, sharex=True)
     a1.plot(t, d["plant.slip"][: end + 1], color="black", lw=1.5, label="wheel slip $\\lambda$")
     a1.plot(t, d["plant.friction_coefficient"][: end + 1], color="C1", lw=1.3, label="friction coefficient $\\mu$")
@@ -158,7 +149,7 @@ def plot_baseline(path: Path, d: np.ndarray) -> None:
 
 def plot_distance_bars(path: Path, runs: Runs, seeds: int) -> None:
     """Stopping distance, mean +- std over the seeds, per controller and reference, and the baseline."""
-    fig = _figure(figsize=(9.0, 4.8), layout="constrained")
+    fig = new_figure(figsize=(9.0, 4.8), layout="constrained")
     ax = fig.subplots()
     width = 0.38
     x = np.arange(len(CONTROLLERS))
@@ -188,7 +179,7 @@ def plot_distance_bars(path: Path, runs: Runs, seeds: int) -> None:
 def plot_noise(path: Path, runs: Runs) -> None:
     """Measured and true slip of PID and GSMC (constant reference, seed 0) under each noise reading."""
     readings = [r for r in NOISE_READINGS if r != "none"]
-    fig = _figure(figsize=(12.0, 3.2 * len(readings) + 0.6), layout="constrained")
+    fig = new_figure(figsize=(12.0, 3.2 * len(readings) + 0.6), layout="constrained")
     axes = fig.subplots(len(readings), 2, squeeze=False, sharey=True)
     for row, reading in enumerate(readings):
         for col, name in enumerate(("pid-constant", "gsmc-constant")):
@@ -244,7 +235,7 @@ def plot_grid(path: Path, runs: Runs, road: str, s: Settings, best: tuple[int, i
     from matplotlib.patches import Rectangle
 
     nh, nn = len(s.grid_h), len(s.grid_n)
-    fig = _figure(figsize=(max(11.0, 0.4 * nh * 2 + 3.0), 3 * (0.32 * nn + 1.3) + 1.0), layout="constrained")
+    fig = new_figure(figsize=(max(11.0, 0.4 * nh * 2 + 3.0), 3 * (0.32 * nn + 1.3) + 1.0), layout="constrained")
     axes = fig.subplots(3, 2).ravel()
     size = 6.5 if nh > 10 else 9
     for ax, (key, label, cmap) in zip(axes, GRID_PANELS):

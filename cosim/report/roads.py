@@ -23,8 +23,10 @@ import numpy as np
 from .. import metrics as _metrics
 from .. import registry
 from .analysis import stats
-from .config import CONSISTENT, DISTANCE_TOLERANCE, LOCKED_V_MIN, TRACK_FRACTION
+from ..figures import new_figure
+from .config import CONSISTENT, DISTANCE_TOLERANCE, LABELS, LOCKED_V_MIN, TRACK_FRACTION
 from .experiment import Job, Runs, Settings
+from .figures import COLORS
 
 KIND, FULL = "road", "road-full"
 CONTROLLERS = tuple(registry.CONTROLLERS)
@@ -34,8 +36,6 @@ CONTEXTS: tuple[tuple[str, int], ...] = tuple((f"{a}-{b}", v) for a, b in regist
                                               for v in registry.ROAD_SPEEDS)
 #: The metrics of the section's table: cosim.metrics.JUMP_COLUMNS plus the tracking metrics it quotes.
 KEYS = (*_metrics.JUMP_COLUMNS, "late_mean_error", "tracking_fraction", "ideal_distance")
-LABELS = {c.name: c.label for c in registry.CONTROLLERS.values()}
-COLORS = {"pid": "C0", "gpid": "C3", "smc": "C2", "gsmc": "C1"}
 
 
 def name(controller: str, transition: str, speed: int, variant: str) -> str:
@@ -204,15 +204,6 @@ def write_files(out: Path, runs: Runs, s: Settings) -> dict[str, Path]:
     return files
 
 
-def _figure(*args, **kwargs):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(*args, **kwargs)
-    FigureCanvasAgg(fig)
-    return fig
-
-
 def _kept(runs: Runs, key: tuple) -> np.ndarray | None:
     o = runs.outcomes.get(key)
     return o.data if o is not None and o.data is not None and len(o.data) else None
@@ -227,7 +218,7 @@ def plot_jump(path: Path, runs: Runs, transition: str, speed: int) -> bool:
     if len(data) < len(kept) or full is None:
         return False
     road = registry.ROAD_SYSTEMS[name("pid", transition, speed, "known")]
-    fig = _figure(figsize=(11, 8.5))
+    fig = new_figure(figsize=(11, 8.5))
     axes = fig.subplots(2, 2, sharex=True)
     for ax, var in zip(axes[0], VARIANTS):
         for c in CONTROLLERS:
@@ -277,7 +268,7 @@ def _ideal_line(ax, road) -> None:
 def plot_utilisation(path: Path, rows: Sequence[Mapping[str, Any]]) -> bool:
     """The adhesion utilisation of every controller in every context, mean +- std over the seeds, and
     the full brake's (distance of the ideal over the full brake's)."""
-    fig = _figure(figsize=(11, 4.8))
+    fig = new_figure(figsize=(11, 4.8))
     ax = fig.subplots()
     groups = [(t, v, var) for t, v in dict.fromkeys((r["transition"], r["speed"]) for r in rows) for var in VARIANTS]
     width = 0.8 / (len(CONTROLLERS) + 1)

@@ -27,7 +27,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .index import FAILED, LOST, Index, compact
+from .index import FAILED, LOST, MAX_SMALL_PARTS, Index, compact
 from .plan import Plan, make_plan
 from .progress import Progress, run_label
 from .spec import Spec, load
@@ -177,7 +177,7 @@ class Sweep:
         self.last_merge = time.monotonic()
 
     def on_part(self) -> None:
-        if self.store.count % 32 == 0:
+        if self.store.count % MAX_SMALL_PARTS == 0:
             self.merge()
 
     def lost_row(self, item: dict[str, Any], text: str) -> dict[str, Any]:

@@ -56,14 +56,6 @@ class Plan:
                 "step": s.step, "stop_when": s.stop_when, "metrics": s.metrics, "signals": s.signals}
 
 
-def fmu_fingerprint(path: Path) -> str:
-    """The result fingerprint of an FMU (:func:`cosim.build.result_fingerprint`): its contents without
-    the build's time, interpreter path and loader, so that a run's key does not depend on them."""
-    from ..build import result_fingerprint
-
-    return result_fingerprint(path)
-
-
 def _read_system(name: str, fmu_dir: Path):
     from .. import registry
     from ..build import build_all
@@ -209,6 +201,7 @@ def describe_columns(spec: Spec, c: _Checker) -> dict[str, dict[str, str]]:
 
 def _system_plan(spec: Spec, case, fmu_dir: Path, fmus: dict) -> tuple[SystemPlan, set[str], dict]:
     """Read, check and describe one case's system; its FMUs go into ``fmus`` by fingerprint."""
+    from ..build import result_fingerprint
     from ..ssp import SspError
 
     try:
@@ -224,7 +217,9 @@ def _system_plan(spec: Spec, case, fmu_dir: Path, fmus: dict) -> tuple[SystemPla
             raise SpecError(f"{spec.source}: {error}") from None
         components = {}
         for comp, path in system.components.items():
-            fp = fmu_fingerprint(Path(path))
+            # the FMU's contents without the build's time, interpreter path and loader: a run's key does
+            # not depend on where or with which Python it was built
+            fp = result_fingerprint(Path(path))
             fmus.setdefault(fp, (Path(path).name, Path(path).read_bytes()))
             components[comp] = (Path(path).name, fp)
         plan = SystemPlan(system.name, components, [(c.source, c.output, c.target, c.input) for c in system.connections],

@@ -54,8 +54,7 @@ def identity_digest(identity: dict[str, Any]) -> str:
 
 def run_key(digest: str, params: dict[str, dict[str, Any]]) -> str:
     """SHA-256 (hex, 24 digits) of a system's identity digest and the parameters set on top."""
-    blob = digest + json.dumps(params, sort_keys=True, default=repr)
-    return hashlib.sha256(blob.encode()).hexdigest()[:24]
+    return _hash(digest, json.dumps(params, sort_keys=True, default=repr))
 
 
 @dataclass(frozen=True)

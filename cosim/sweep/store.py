@@ -115,7 +115,7 @@ def schema(spec, columns: dict[str, dict[str, str]] | None = None):
 def _metric_text(name: str) -> tuple[str, str]:
     from .. import metrics
 
-    label, unit, _ = {**metrics.COLUMNS, **metrics.TRACKING_COLUMNS}[name]
+    label, unit, _ = metrics.ALL_COLUMNS[name]
     return ("" if unit == "-" else unit), f"{label} (cosim.metrics; null when the run does not have it)"
 
 

@@ -88,7 +88,7 @@ class Results:
         with the unit it is stored in."""
         from .. import metrics
 
-        known = {**metrics.COLUMNS, **metrics.TRACKING_COLUMNS}
+        known = metrics.ALL_COLUMNS
         if column in known:
             label, unit, _ = known[column]
             return f"{label.split(' (')[0] if short else label} [{unit}]"

@@ -36,7 +36,8 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any, Callable
 
-from .store import INFRASTRUCTURE, MODEL
+from ..arguments import one_line
+from .store import INFRASTRUCTURE, MODEL, STATUS_FAILED, STATUS_OK
 
 #: context id -> {"dir": folder of the FMU files, "paths": fingerprint -> path}
 _CONTEXTS: dict[str, dict[str, Any]] = {}
@@ -186,10 +187,6 @@ def release() -> None:
     _CONTEXTS.clear()
 
 
-def _one_line(text: str) -> str:
-    return "; ".join(line.strip() for line in str(text).splitlines() if line.strip())
-
-
 def measure(data, names, values: dict[str, dict[str, Any]] | None = None) -> dict[str, float]:
     """The metrics ``names`` of one run (cosim.metrics.compute, and its tracking and mu-jump metrics if
     asked); ``values``: the run's parameter values per component, for the ideal stop of a utilisation."""
@@ -215,14 +212,14 @@ def new_row(context: dict[str, Any], run: dict[str, Any]) -> dict[str, Any]:
     """The row of ``run`` before it ran: its columns, status ok, no metric yet."""
     plan = context["systems"][run["case"]]
     return {"run_id": run["run_id"], "case": run["case"], "system": run["system"], **run["columns"],
-            "status": "ok", "failure": None, "error": None, "stopped_by": None, "steps": 0, "end_time": math.nan,
+            "status": STATUS_OK, "failure": None, "error": None, "stopped_by": None, "steps": 0, "end_time": math.nan,
             **dict.fromkeys(context["metrics"], math.nan),
             "fingerprint": json.dumps({c: fp for c, (_, fp) in sorted(plan.components.items())}),
             "worker": f"{socket.gethostname()}:{os.getpid()}"}
 
 
 def failed(row: dict[str, Any], failure: str, text: str) -> dict[str, Any]:
-    row.update(status="failed", failure=failure, error=_one_line(text))
+    row.update(status=STATUS_FAILED, failure=failure, error=one_line(text))
     return row
 
 

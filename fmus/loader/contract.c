@@ -28,7 +28,7 @@ static unsigned char kind_of(const char *type) {
 /* FMI 2.0 2.2.7 / FMI 3.0 2.4.7: an input may be set before initialization, in it and between steps;
  * a fixed parameter until initialization ends, a tunable one also between steps; nothing else. */
 static unsigned char settable(const char *causality, const char *variability) {
-    if (!strcmp(causality, "input")) return INSTANTIATED | INITIALIZATION | STEPPING;
+    if (!strcmp(causality, "input")) return SETTABLE;
     if (!strcmp(causality, "parameter"))
         return INSTANTIATED | INITIALIZATION | (!strcmp(variability, "tunable") ? STEPPING : 0);
     return 0;
@@ -66,7 +66,7 @@ const Variables *variables_of(const char *resources) {
     return variables_read == 2 ? &variables : NULL;
 }
 
-const char *phase_name(unsigned phase) {
+static const char *phase_name(unsigned phase) {
     switch (phase) {
     case INSTANTIATED: return "Instantiated (before EnterInitializationMode)";
     case INITIALIZATION: return "Initialization Mode";

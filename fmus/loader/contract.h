@@ -21,6 +21,9 @@
 #include "interpreter.h"
 
 enum { INSTANTIATED = 1, INITIALIZATION = 2, STEPPING = 4, TERMINATED = 8, ANY_PHASE = 15 };
+/* The phases a set may be made in (which variable, values_allowed says), and those of the FMU-state calls. */
+#define SETTABLE (INSTANTIATED | INITIALIZATION | STEPPING)
+#define STATE_PHASES (INITIALIZATION | STEPPING | TERMINATED)
 enum { KIND_NONE = 0, KIND_REAL, KIND_INTEGER, KIND_BOOLEAN, KIND_STRING };
 
 typedef struct {
@@ -43,8 +46,6 @@ typedef struct {
 /* The variable table of the FMU whose resources are in `resources` (read once per library; NULL
  * when the FMU has none). */
 const Variables *variables_of(const char *resources);
-
-const char *phase_name(unsigned phase);
 
 /* 1 when the contract's phase is one of `phases`; else 0 and the reason in why. */
 int phase_allows(const Contract *c, unsigned phases, const char *function, Text *why);

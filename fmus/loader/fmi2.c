@@ -326,7 +326,6 @@ FORWARD(GetStringStatus, STEPPING, 0, (fmi2Component c, const fmi2StatusKind s, 
         return seen(in, real.function(in->inner, vr, nvr, value), 0);                                    \
     }
 
-#define SETTABLE (INSTANTIATED | INITIALIZATION | STEPPING)
 VALUES(GetReal, KIND_REAL, 0, ANY_PHASE, fmi2Real)
 VALUES(GetInteger, KIND_INTEGER, 0, ANY_PHASE, fmi2Integer)
 VALUES(GetBoolean, KIND_BOOLEAN, 0, ANY_PHASE, fmi2Boolean)
@@ -337,7 +336,6 @@ VALUES(SetBoolean, KIND_BOOLEAN, 1, SETTABLE, const fmi2Boolean)
 VALUES(SetString, KIND_STRING, 1, SETTABLE, const fmi2String)
 
 /* ---- FMU states: only those this instance issued and has not freed ------------------------------- */
-#define STATE_PHASES (INITIALIZATION | STEPPING | TERMINATED)
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
     Instance *in = in_phase(c, STATE_PHASES, "fmi2GetFMUstate");

@@ -315,7 +315,6 @@ FORWARD(Terminate, STEPPING, TERMINATED, (fmi3Instance c), (in->inner))
 FORWARD(Reset, ANY_PHASE, INSTANTIATED, (fmi3Instance c), (in->inner))
 
 /* ---- FMU states: only those this instance issued and has not freed ------------------------------- */
-#define STATE_PHASES (INITIALIZATION | STEPPING | TERMINATED)
 
 fmi3Status fmi3GetFMUState(fmi3Instance c, fmi3FMUState *state) {
     Instance *in = in_phase(c, STATE_PHASES, "fmi3GetFMUState");
@@ -384,7 +383,6 @@ fmi3Status fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *state) {
         return seen(in, real.direction##type(in->inner, vr, nvr, values, nValues), 0);                       \
     }
 
-#define SETTABLE (INSTANTIATED | INITIALIZATION | STEPPING)
 VALUES(Get, Float64, KIND_REAL, 0, ANY_PHASE, fmi3Float64)
 VALUES(Get, Int32, KIND_INTEGER, 0, ANY_PHASE, fmi3Int32)
 VALUES(Get, Boolean, KIND_BOOLEAN, 0, ANY_PHASE, fmi3Boolean)

@@ -165,6 +165,8 @@ def test_calls_out_of_order_are_refused_with_error_and_a_message(fmus, fmus3, fm
     out = json.loads(result.stdout.splitlines()[-1])
     assert sorted(out) == sorted(FMUS)
     for model, cases in out.items():
+        # every case ran (only the Boolean one depends on the FMU having a Boolean output)
+        assert set(cases) | {"get a Boolean as a Real"} == set(EXPECTED) | {"free a state twice"}, (model, sorted(cases))
         first, second, words = cases.pop("free a state twice")
         assert (first, second) == (0, 3) and "it was freed already" in words, (model, first, second, words)
         for case, (status, message) in cases.items():

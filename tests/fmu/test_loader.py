@@ -135,17 +135,19 @@ def test_without_a_c_compiler_the_build_uses_ziglang():
 def test_the_build_fingerprint_covers_the_loader_and_the_compiler(monkeypatch, tmp_path):
     from cosim import build
 
-    recipe = build.RECIPES["AbsRig"]
-    base = build.fingerprint(recipe)
-    other = build.Compiler(("cc",), "another compiler 1.0")
-    assert build.fingerprint(recipe, other) != base
-    for name in build.LOADER_FILES:
-        shutil.copytree(build.LOADER_DIR, tmp_path / name.replace(".", "_"))
-        changed = tmp_path / name.replace(".", "_") / name
-        changed.write_bytes(changed.read_bytes() + b"\n/* changed */\n")
-        with monkeypatch.context() as patch:
-            patch.setattr(build, "LOADER_DIR", changed.parent)
-            assert build.fingerprint(recipe) != base, name
+    for fmi, face in build.FACES.items():          # every loader file of each FMI version's FMUs
+        recipe = build.recipes(fmi)["AbsRig"]
+        base = build.fingerprint(recipe)
+        other = build.Compiler(("cc",), "another compiler 1.0")
+        assert build.fingerprint(recipe, other) != base
+        for name in face.loader:
+            folder = tmp_path / f"fmi{fmi}_{name.replace('.', '_')}"
+            shutil.copytree(build.LOADER_DIR, folder)
+            changed = folder / name
+            changed.write_bytes(changed.read_bytes() + b"\n/* changed */\n")
+            with monkeypatch.context() as patch:
+                patch.setattr(build, "LOADER_DIR", folder)
+                assert build.fingerprint(recipe) != base, (fmi, name)
 
 
 #: The start of the child scripts below: the FMU ``fmu`` extracted to ``folder``, its value

@@ -23,6 +23,7 @@ import pytest
 from sweep_support import FMU_DIR, ROOT, leftovers, private_tmp, rows, same, signalled_at_a_known_point
 
 from cosim import cli, sweep
+from cosim.arguments import one_line
 from cosim import metrics as M
 from cosim.sweep import worker
 from cosim.sweep.spec import SpecError
@@ -102,20 +103,21 @@ def test_sweep_equals_runs_one_by_one(swept):
         result = alone(plan, run)
         if run.case == "bad-phi":
             assert row["status"] == "failed" and result.error
-            assert row["error"] == cli._one_line(result.error)
+            assert row["error"] == one_line(result.error)
             assert "phi = 10 deg" in row["error"]
             continue
         assert row["status"] == "ok" and row["failure"] is None and result.error is None
         expected = M.compute(result.data).as_dict()
-        for m in METRICS:
-            assert same(row[m], expected[m]), (run.case, m, row[m], expected[m])
+        for m in METRICS:      # a metric the run does not have is stored as null, never as NaN
+            want = None if math.isnan(expected[m]) else expected[m]
+            assert row[m] == want, (run.case, m, row[m], expected[m])
         assert row["steps"] == result.steps and row["stopped_by"] == result.stopped_by
         ok += 1
     assert ok == 8
     fingerprints = {r["fingerprint"] for r in rows.values()}
     assert len(fingerprints) == 2          # the PID systems share one set of FMUs, the GSMC has its own
     workers = {r["worker"] for r in rows.values()}
-    assert len(workers) <= 2
+    assert 1 <= len(workers) <= 2 and all(workers), workers      # each row names one of the 2 workers
 
 
 def test_failed_run_is_one_row_with_the_fmu_message(swept):

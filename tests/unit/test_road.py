@@ -233,3 +233,4 @@ def test_reference_takes_a_host_probing_just_above_the_dry_road():
 def test_segment_defaults_are_a_dry_road():
     assert Road().outputs() == {"road_factor": 1.0, "segment": 1}
     assert Segment("dry").factor == 1.0
+

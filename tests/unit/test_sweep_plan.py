@@ -6,6 +6,7 @@ run met by iterating (the order cases x grid x sample x seeds); rows written thr
 read back by the index with the state their status and failure give (ok over failed over lost).
 """
 import json
+from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
@@ -36,7 +37,8 @@ def test_a_spec_beyond_the_cap_is_refused_before_a_run_is_made(body, message):
         sweep.parse(BASE + body, "big.toml")
     text = str(refused.value)
     assert message in text and text.startswith("big.toml: ") and "\n" not in text, text
-    assert f"{MAX_RUNS:,}" in text or "not an integer" in text
+    if "not an integer" not in message:      # a count that is no integer is refused as such, before the cap
+        assert f"{MAX_RUNS:,}" in text, text
 
 
 @pytest.mark.parametrize("body, message", [
@@ -131,6 +133,16 @@ def test_nan_is_stored_as_null(tmp_path):
     table = sweep.read(folder.location)
     assert table.column("stopping_distance").null_count == 2
     assert json.loads(table.schema.metadata[b"abs_cosim"])["units"].startswith("SI")
+
+
+def test_the_mu_jump_example_has_a_schema_with_its_metrics_units():
+    # every metric a spec may name (cosim.sweep.spec.metric_names) has a unit and a label in the schema:
+    # the mu-jump metrics of examples/mu_jump.toml included (a KeyError in schema() before)
+    spec = sweep.load(Path(__file__).resolve().parents[2] / "examples" / "mu_jump.toml")
+    fields = schema(spec)
+    assert fields.field("lock_time").metadata[b"unit"] == b"s"
+    assert fields.field("utilisation").metadata[b"unit"] == b""
+    assert b"adhesion utilisation" in fields.field("utilisation").metadata[b"description"]
 
 
 def test_one_sweep_at_a_time_per_folder(tmp_path):
